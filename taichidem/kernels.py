@@ -1,0 +1,438 @@
+"""Taichi fields (structure of arrays) and the step kernels.
+
+`Config` is the frozen, compile-time description of a simulation; `Fields` allocates only what
+the Config asks for (no bond field for a scene without bonds, no shear history without friction);
+`make_kernels` closes the kernels over both, so every `ti.static` branch is fixed at build time.
+
+One step (`_step_body`):
+  1. grid: counting sort of particles into cells (serial loops: count, scan, scatter). Serial is
+     deterministic and, at these sizes, cheaper than a parallel dispatch (DESIGN.md).
+  2. forces + integration, one parallel loop over particles i, a *gather*: each particle finds its
+     own contacts in the 9 cells around it, computes every pair force itself (each pair twice, once
+     from each side, bit-identically) and sums only its own force, so no atomics and the same
+     result whatever the thread schedule. Contact history lives in fixed per-particle slots; a
+     particle with more contacts than slots raises `overflow`, and the caller regrows and redoes.
+     New positions go to x_new etc. (double buffer) so that every force sees time-t positions.
+  3. commit: x <- x_new (serial).
+"""
+
+from dataclasses import dataclass
+
+import taichi as ti
+
+from . import laws
+
+
+@dataclass(frozen=True)
+class Config:
+    n: int  # particles
+    slots: int  # contact slots per particle
+    bond_slots: int  # bond slots per particle (0: no bond fields at all)
+    n_walls: int
+    grid_origin: tuple  # m
+    cell_size: float  # m, >= the largest contact distance 2 R_max
+    grid_shape: tuple  # cells in x, y
+    real: str  # "f32" | "f64"
+    normal: str
+    damping: str  # "critical" | "restitution" | "none" (effects.damping false -> "none")
+    reduced_mass: bool  # dashpot mass: reduced m_i m_j/(m_i+m_j), else 2 m_i m_j/(m_i+m_j)
+    beta: float  # restitution dashpot factor
+    mu: float
+    k_linear: float
+    shear_ratio: float  # < 0: per particle (Mindlin from the material)
+    gravity: tuple  # m/s^2, (0, 0) when off
+    friction: bool
+    rotation: bool
+    integrator: str
+    bond_kn: float = 0.0  # N/m
+    bond_shear_ratio: float = 0.0
+    bond_rot_ratio: float = 0.0
+    serial: bool = True  # run k steps per launch, all loops serial (small N)
+
+    @property
+    def bonds(self) -> bool:
+        return self.bond_slots > 0
+
+    @property
+    def dtype(self):
+        return ti.f32 if self.real == "f32" else ti.f64
+
+
+class Fields:
+    """All Taichi fields of one simulation, in one SNode tree (freed together by `destroy`)."""
+
+    # name -> (kind, per-particle shape suffix, needed-if); kind: v = 2-vector real, r = real, i = int
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        real, n, S, B, W = cfg.dtype, cfg.n, cfg.slots, cfg.bond_slots, max(cfg.n_walls, 1)
+        ncell = cfg.grid_shape[0] * cfg.grid_shape[1]
+        fb = ti.FieldsBuilder()
+        self.names = []
+
+        def add(name, dtype, shape, vec=False):
+            f = ti.Vector.field(2, dtype) if vec else ti.field(dtype)
+            fb.dense(ti.ij if len(shape) == 2 else ti.i, shape).place(f)
+            setattr(self, name, f)
+            self.names.append(name)
+
+        # particles: state (changes) and model (fixed)
+        for name in ("x", "v", "x_new", "v_new"):
+            add(name, real, (n,), vec=True)
+        for name in ("omega", "phi", "omega_new", "phi_new", "radius", "inv_mass", "mass", "inv_inertia",
+                     "inertia", "compliance", "shear_ratio"):
+            add(name, real, (n,))
+        add("cluster", ti.i32, (n,))
+        if cfg.integrator == "verlet":
+            add("acc", real, (n,), vec=True)  # a and alpha of the previous step, for the predictor
+            add("alpha", real, (n,))
+        # grid
+        add("cell_count", ti.i32, (ncell,))
+        add("cell_start", ti.i32, (ncell,))
+        add("particle_cell", ti.i32, (n,))
+        add("cell_particles", ti.i32, (n,))
+        # contacts: partner j (>= 0 a particle, -1 - w a wall), elastic normal force, total forces
+        add("c_count", ti.i32, (n,))
+        add("c_j", ti.i32, (n, S))
+        add("c_en", real, (n, S))
+        add("c_fn", real, (n, S))
+        if cfg.friction:
+            add("c_es", real, (n, S))
+            add("c_fs", real, (n, S))
+        # bonds (only when a scene has clusters and bonds are on)
+        if cfg.bonds:
+            add("b_count", ti.i32, (n,))
+            add("b_j", ti.i32, (n, B))
+            add("b_length", real, (n, B))
+            for name in ("b_es", "b_em", "b_fn", "b_fs"):
+                add(name, real, (n, B))
+        # walls
+        add("w_point", real, (W,), vec=True)
+        add("w_normal", real, (W,), vec=True)
+        add("w_on", ti.i32, (W,))
+        # diagnostics
+        add("overflow", ti.i32, (1,))
+        self._tree = fb.finalize()
+
+    def destroy(self):
+        self._tree.destroy()
+
+    def to_numpy(self) -> dict:
+        return {name: getattr(self, name).to_numpy() for name in self.names}
+
+    def from_numpy(self, arrays: dict):
+        """Upload arrays; a (n, S_old) slot array goes into the first S_old columns."""
+        import numpy as np
+
+        for name, a in arrays.items():
+            if name not in self.names:
+                continue
+            f = getattr(self, name)
+            if a.shape != f.shape and len(a.shape) == 2 and len(f.shape) == 2 and f.shape[1] >= a.shape[1]:
+                full = np.zeros(f.shape, dtype=a.dtype)
+                full[:, : a.shape[1]] = a
+                a = full
+            f.from_numpy(a)
+
+
+def make_kernels(cfg: Config, f: Fields):
+    """Compile the kernels of one Config over one Fields. Returns a namespace of kernels."""
+    real = cfg.dtype
+    n, S, B = cfg.n, cfg.slots, cfg.bond_slots
+    nx, ny = cfg.grid_shape
+    ox, oy = cfg.grid_origin
+    inv_cell = 1.0 / cfg.cell_size
+    gx, gy = cfg.gravity
+    use_gravity = gx != 0.0 or gy != 0.0
+    damp = cfg.damping
+    verlet = cfg.integrator == "verlet"
+    # Under "restitution", beta is calibrated on the secant stiffness of the force law, which is
+    # 2/3 of K_n for both Hertzian models (paper: 2/3 Hertz force; hertz: K_n is the tangent).
+    k_damp_factor = 2.0 / 3.0 if (damp == "restitution" and cfg.normal != "linear") else 1.0
+
+    @ti.func
+    def cell_of(p):
+        cx = ti.math.clamp(ti.cast(ti.floor((p[0] - ox) * inv_cell), ti.i32), 0, nx - 1)
+        cy = ti.math.clamp(ti.cast(ti.floor((p[1] - oy) * inv_cell), ti.i32), 0, ny - 1)
+        return cx, cy
+
+    @ti.func
+    def damping_mass(m_i, m_j):
+        """The dashpot's mass: the paper's particle mass, generalised symmetrically to the harmonic
+        mean 2 m_i m_j / (m_i + m_j) (= m for equal particles), or the reduced mass."""
+        m = m_i * m_j / (m_i + m_j)
+        if ti.static(not cfg.reduced_mass):
+            m = 2.0 * m
+        return m
+
+    @ti.func
+    def dashpot_velocity(i, dt):
+        """The velocity the dashpots see: v (Euler). Velocity Verlet (kick-drift-kick) keeps the
+        half-step velocity v(t - dt/2) in `v`, so that the springs integrate the exact displacement
+        v dt, and gives the dashpots the predictor v + a(t - dt) dt / 2 of the synchronous velocity.
+        For position-only forces both schemes give the same positions (both are leapfrog)."""
+        u = f.v[i]
+        if ti.static(verlet):
+            u += 0.5 * dt * f.acc[i]
+        return u
+
+    @ti.func
+    def dashpot_spin(i, dt):
+        """The angular velocity the dashpots see (as `dashpot_velocity`)."""
+        w = f.omega[i]
+        if ti.static(verlet):
+            w += 0.5 * dt * f.alpha[i]
+        return w
+
+    @ti.func
+    def contact_law(overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, E_star, R_star, m_d, ratio):
+        """Normal and shear force of an ordinary contact (eqs 2.10-2.21).
+        du_n, du_s: relative displacement increments over the step (eqs 2.10-2.11, approach
+        positive); v_n, v_s: the relative velocities the dashpots see. Returns (f_n, f_s, e_n, e_s)."""
+        K_n = laws.normal_stiffness(cfg.normal, cfg.k_linear, E_star, R_star, overlap)
+        e_n = laws.elastic_normal(cfg.normal, e_n_old, K_n, du_n, E_star, R_star, overlap)
+        f_n = e_n
+        if ti.static(damp != "none"):
+            f_n = e_n + laws.dashpot_coefficient(damp, cfg.beta, m_d, k_damp_factor * K_n) * v_n
+        f_n = ti.max(f_n, 0.0)  # tension cut-off
+        f_s = 0.0
+        e_s = 0.0
+        if ti.static(cfg.friction):
+            K_s = ratio * K_n
+            e_s = e_s_old + K_s * du_s
+            d_s = 0.0
+            if ti.static(damp != "none"):
+                d_s = laws.dashpot_coefficient(damp, cfg.beta, m_d, k_damp_factor * K_s) * v_s
+            fe = laws.coulomb(e_s, d_s, cfg.mu, f_n)
+            f_s = fe[0]
+            e_s = fe[1]
+        return f_n, f_s, e_n, e_s
+
+    @ti.func
+    def relative_motion(i, j, nrm, tan, dt):
+        """(du_n, du_s, v_n, v_s) of particle i against j (j < 0: a wall at rest), eqs 2.10-2.11:
+        du_n = (du_i - du_j) . n, du_s = (du_i - du_j) . t + R_i dphi_i + R_j dphi_j."""
+        rel = f.v[i]
+        rel_d = dashpot_velocity(i, dt)
+        rot = f.radius[i] * f.omega[i]
+        rot_d = f.radius[i] * dashpot_spin(i, dt)
+        if j >= 0:
+            rel = rel - f.v[j]
+            rel_d = rel_d - dashpot_velocity(j, dt)
+            rot = rot + f.radius[j] * f.omega[j]
+            rot_d = rot_d + f.radius[j] * dashpot_spin(j, dt)
+        v_s = 0.0
+        v_sd = 0.0
+        if ti.static(cfg.friction or cfg.bonds):
+            v_s = rel.dot(tan) + rot
+            v_sd = rel_d.dot(tan) + rot_d
+        return rel.dot(nrm) * dt, v_s * dt, rel_d.dot(nrm), v_sd
+
+    @ti.func
+    def pair_ratio(i, j):
+        r = ti.cast(cfg.shear_ratio, real)
+        if ti.static(cfg.shear_ratio < 0):
+            r = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
+        return r
+
+    @ti.func
+    def grid_build():
+        # clear the counts of the cells used last step (O(n), not O(cells))
+        ti.loop_config(serialize=True)
+        for i in range(n):
+            f.cell_count[f.particle_cell[i]] = 0
+        ti.loop_config(serialize=True)
+        for i in range(n):
+            cx, cy = cell_of(f.x[i])
+            c = cy * nx + cx
+            f.particle_cell[i] = c
+            f.cell_count[c] += 1
+        ti.loop_config(serialize=True)
+        for _ in range(1):  # exclusive scan, then reuse cell_count as the fill pointer
+            running = 0
+            for c in range(nx * ny):
+                f.cell_start[c] = running
+                running += f.cell_count[c]
+                f.cell_count[c] = 0
+        ti.loop_config(serialize=True)
+        for i in range(n):  # scatter: within a cell, particles stay in index order
+            c = f.particle_cell[i]
+            f.cell_particles[f.cell_start[c] + f.cell_count[c]] = i
+            f.cell_count[c] += 1
+
+    @ti.func
+    def forces_and_integrate(dt):
+        for i in range(n):
+            xi = f.x[i]
+            wi = f.omega[i]
+            Ri = f.radius[i]
+            mi = f.mass[i]
+            ci = f.compliance[i]
+            force = ti.Vector([0.0, 0.0], dt=real)
+            if ti.static(use_gravity):
+                force = mi * ti.Vector([gx, gy], dt=real)
+            moment = ti.cast(0.0, real)
+            # this particle's contact history, copied so the slots can be rewritten in place
+            n_old = f.c_count[i]
+            old_j = ti.Vector([-2] * S, dt=ti.i32)
+            old_en = ti.Vector([0.0] * S, dt=real)
+            old_es = ti.Vector([0.0] * S, dt=real)
+            for k in ti.static(range(S)):
+                if k < n_old:
+                    old_j[k] = f.c_j[i, k]
+                    old_en[k] = f.c_en[i, k]
+                    if ti.static(cfg.friction):
+                        old_es[k] = f.c_es[i, k]
+            found = 0
+
+            cx, cy = cell_of(xi)
+            for q in range(9):  # the 3 x 3 cells around, row by row (a fixed order: deterministic)
+                qx = cx + q % 3 - 1
+                qy = cy + q // 3 - 1
+                if 0 <= qx < nx and 0 <= qy < ny:
+                    c = qy * nx + qx
+                    start = f.cell_start[c]
+                    for s in range(start, start + f.cell_count[c]):
+                        j = f.cell_particles[s]
+                        skip = j == i
+                        if ti.static(cfg.bonds):  # bonded members meet through their bonds only
+                            skip = skip or (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
+                        d = f.x[j] - xi
+                        dist2 = d.dot(d)
+                        rsum = Ri + f.radius[j]
+                        if not skip and dist2 < rsum * rsum:
+                            dist = ti.sqrt(dist2)
+                            nrm = d / dist
+                            tan = ti.Vector([-nrm[1], nrm[0]])
+                            du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
+                            e_n_old = 0.0
+                            e_s_old = 0.0
+                            for k in range(n_old):
+                                if old_j[k] == j:
+                                    e_n_old = old_en[k]
+                                    e_s_old = old_es[k]
+                            E_star = 1.0 / (ci + f.compliance[j])
+                            R_star = Ri * f.radius[j] / rsum
+                            f_n, f_s, e_n, e_s = contact_law(rsum - dist, du_n, du_s, v_n, v_s, e_n_old, e_s_old,
+                                                             E_star, R_star, damping_mass(mi, f.mass[j]),
+                                                             pair_ratio(i, j))
+                            force += -f_n * nrm - f_s * tan
+                            moment += -Ri * f_s
+                            if found < S:
+                                f.c_j[i, found] = j
+                                f.c_en[i, found] = e_n
+                                f.c_fn[i, found] = f_n
+                                if ti.static(cfg.friction):
+                                    f.c_es[i, found] = e_s
+                                    f.c_fs[i, found] = f_s
+                            found += 1
+
+            # walls: a partner of infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
+            for w in range(cfg.n_walls):
+                if f.w_on[w] != 0:
+                    wn = f.w_normal[w]
+                    overlap = Ri - (xi - f.w_point[w]).dot(wn)
+                    if overlap > 0:
+                        nrm = -wn
+                        tan = ti.Vector([-nrm[1], nrm[0]])
+                        du_n, du_s, v_n, v_s = relative_motion(i, -1 - w, nrm, tan, dt)
+                        e_n_old = 0.0
+                        e_s_old = 0.0
+                        for k in range(n_old):
+                            if old_j[k] == -1 - w:
+                                e_n_old = old_en[k]
+                                e_s_old = old_es[k]
+                        ratio = ti.cast(cfg.shear_ratio, real)
+                        if ti.static(cfg.shear_ratio < 0):
+                            ratio = f.shear_ratio[i]
+                        f_n, f_s, e_n, e_s = contact_law(overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, 1.0 / ci,
+                                                         Ri, mi, ratio)
+                        force += -f_n * nrm - f_s * tan
+                        moment += -Ri * f_s
+                        if found < S:
+                            f.c_j[i, found] = -1 - w
+                            f.c_en[i, found] = e_n
+                            f.c_fn[i, found] = f_n
+                            if ti.static(cfg.friction):
+                                f.c_es[i, found] = e_s
+                                f.c_fs[i, found] = f_s
+                        found += 1
+            f.c_count[i] = ti.min(found, S)
+            if found > S:
+                ti.atomic_max(f.overflow[0], found)
+
+            # bonds: tension allowed, shear not capped, a rotational spring closes the gear mode
+            if ti.static(cfg.bonds):
+                for k in range(f.b_count[i]):
+                    j = f.b_j[i, k]
+                    d = f.x[j] - xi
+                    dist = d.norm()
+                    nrm = d / dist
+                    tan = ti.Vector([-nrm[1], nrm[0]])
+                    Rj = f.radius[j]
+                    du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
+                    w_rel = dashpot_spin(i, dt) - dashpot_spin(j, dt)
+                    kn = ti.cast(cfg.bond_kn, real)
+                    ks = cfg.bond_shear_ratio * kn
+                    kr = cfg.bond_rot_ratio * kn * Ri * Rj
+                    m_d = damping_mass(mi, f.mass[j])
+                    f_n = kn * (f.b_length[i, k] - dist)
+                    e_s = f.b_es[i, k] + ks * du_s
+                    e_m = f.b_em[i, k] + kr * (wi - f.omega[j]) * dt
+                    f_s = e_s
+                    m_b = e_m
+                    if ti.static(damp != "none"):
+                        f_n += laws.dashpot_coefficient(damp, cfg.beta, m_d, kn) * v_n
+                        f_s += laws.dashpot_coefficient(damp, cfg.beta, m_d, ks) * v_s
+                        m_b += laws.dashpot_coefficient(damp, cfg.beta, damping_mass(f.inertia[i], f.inertia[j]),
+                                                        kr) * w_rel
+                    f.b_es[i, k] = e_s
+                    f.b_em[i, k] = e_m
+                    f.b_fn[i, k] = f_n
+                    f.b_fs[i, k] = f_s
+                    force += -f_n * nrm - f_s * tan
+                    moment += -Ri * f_s - m_b
+
+            # integrate: semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet
+            a = force * f.inv_mass[i]
+            alpha = moment * f.inv_inertia[i]
+            if ti.static(not cfg.rotation):
+                alpha = 0.0
+            v_next = f.v[i] + a * dt
+            w_next = wi + alpha * dt
+            if ti.static(verlet):
+                f.acc[i] = a
+                f.alpha[i] = alpha
+            f.v_new[i] = v_next
+            f.omega_new[i] = w_next
+            f.x_new[i] = xi + v_next * dt
+            f.phi_new[i] = f.phi[i] + w_next * dt
+
+    @ti.func
+    def commit():
+        ti.loop_config(serialize=True)
+        for i in range(n):
+            f.x[i] = f.x_new[i]
+            f.v[i] = f.v_new[i]
+            f.omega[i] = f.omega_new[i]
+            f.phi[i] = f.phi_new[i]
+
+    @ti.kernel
+    def run_serial(steps: ti.i32, dt: real):
+        ti.loop_config(serialize=True)
+        for _ in range(steps):
+            grid_build()
+            forces_and_integrate(dt)
+            commit()
+
+    @ti.kernel
+    def run_parallel(dt: real):
+        grid_build()
+        forces_and_integrate(dt)
+        commit()
+
+    class K:
+        pass
+
+    k = K()
+    k.run_serial, k.run_parallel = run_serial, run_parallel
+    return k

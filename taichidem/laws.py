@@ -1,0 +1,86 @@
+"""Contact laws as small pure Taichi functions (PHYSICS.md, eqs 2.10-2.32).
+
+Each law takes the pair's scalars and returns forces; none reads a field, so a unit test can call
+them on two particles with no grid. The static arguments (`model`, `mode`, ...) are Python
+values fixed when a Simulation is built: `ti.static` compiles away the branches a scene does not use.
+
+Sign conventions: the normal n points from i to j, the tangent is t = (-n_y, n_x); an approach
+(compression) is positive; the force on i is -f_n n - f_s t, on j +f_n n + f_s t.
+"""
+import taichi as ti
+
+
+@ti.func
+def hertz_force(E_star, R_star, overlap):
+    """Hertz: P = 4/3 E* sqrt(R*) delta^(3/2) (eq 2.31 with K = P / delta)."""
+    return 4.0 / 3.0 * E_star * ti.sqrt(R_star) * overlap * ti.sqrt(overlap)
+
+
+@ti.func
+def normal_stiffness(model: ti.template(), k_linear: ti.template(), E_star, R_star, overlap):
+    """K_n, N/m. paper: the secant K = 4a / (3k) = 4/3 E* a (eq 2.30, a = sqrt(R* delta));
+    hertz: the tangent dP/d(delta) = 2 E* a; linear: the given stiffness."""
+    K = 0.0
+    if ti.static(model == "paper"):
+        K = 4.0 / 3.0 * E_star * ti.sqrt(R_star * overlap)
+    elif ti.static(model == "hertz"):
+        K = 2.0 * E_star * ti.sqrt(R_star * overlap)
+    else:
+        K = k_linear
+    return K
+
+
+@ti.func
+def elastic_normal(model: ti.template(), e_n_old, K_n, du_n, E_star, R_star, overlap):
+    """Elastic normal force e_n >= 0, N.
+    paper: incremental, e_n <- e_n + K_n du_n (eq 2.12); hertz: P(delta); linear: K_n delta.
+    Kept >= 0: an ordinary contact carries no tension (the cut-off)."""
+    e = 0.0
+    if ti.static(model == "paper"):
+        e = e_n_old + K_n * du_n
+    elif ti.static(model == "hertz"):
+        e = hertz_force(E_star, R_star, overlap)
+    else:
+        e = K_n * overlap
+    return ti.max(e, 0.0)
+
+
+@ti.func
+def dashpot_coefficient(mode: ti.template(), beta: ti.template(), mass, K):
+    """eta, N s/m. critical: 2 sqrt(m K) (eq 2.32); restitution: beta sqrt(m K) with beta from the
+    coefficient of restitution (see `restitution_beta`); none: 0."""
+    eta = 0.0
+    if ti.static(mode == "critical"):
+        eta = 2.0 * ti.sqrt(mass * K)
+    elif ti.static(mode == "restitution"):
+        eta = beta * ti.sqrt(mass * K)
+    return eta
+
+
+@ti.func
+def coulomb(e_s, d_s, mu, f_n):
+    """Shear force with the Coulomb limit |f_s| <= mu f_n (eq 2.19-2.21). When the trial force
+    e_s + d_s exceeds it, the contact slides: e_s = sign(e_s) mu f_n and the dashpot is dropped
+    (Cundall and Strack). Returns (f_s, e_s)."""
+    f_s = e_s + d_s
+    limit = mu * f_n
+    if ti.abs(f_s) > limit:
+        s = ti.math.sign(e_s)
+        if s == 0.0:
+            s = ti.math.sign(f_s)
+        e_s = s * limit
+        f_s = e_s
+    return ti.Vector([f_s, e_s])
+
+
+def restitution_beta(normal: str, e: float) -> float:
+    """The dashpot factor beta in eta = beta sqrt(m* K) that gives a coefficient of restitution e.
+    linear spring: beta = 2 zeta, zeta = -ln e / sqrt(pi^2 + ln^2 e);
+    Hertzian (K the secant stiffness of the force law): beta = sqrt(5) (-ln e) / sqrt(pi^2 + ln^2 e)
+    (Antypov and Elliott 2011; the same as LIGGGHTS' 2 sqrt(5/6) beta sqrt(S_n m*))."""
+    import math
+
+    if e >= 1.0:
+        return 0.0
+    z = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+    return 2.0 * z if normal == "linear" else math.sqrt(5.0) * z

@@ -1,0 +1,191 @@
+"""The paper's protocol (phases) and the observers that read the state: probe history, summary.
+
+Phases run in order: each may remove walls when it starts, then runs for its duration or until
+no particle moves faster than rest_speed. "The initial state" (the paper's fig 4.2) is the end of
+the phase marked initial_state, or else the end of the phase before the first that removes
+walls, or else the start of the run. There the probe particle (bottom centre of the mass) is
+chosen and the mass's extent recorded, for runout.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from . import builder
+
+HISTORY_COLUMNS = ["time_s", "phase", "kinetic_energy_J", "contacts", "bonds_in_tension", "max_speed_m_s",
+                   "probe_max_normal_force_N", "probe_min_normal_force_N", "probe_sum_normal_force_N"]
+
+
+def initial_phase_index(scene) -> int:
+    """Index of the phase whose end is the initial state; -1: the start of the run."""
+    for k, ph in enumerate(scene.phases):
+        if ph.initial_state:
+            return k
+    for k, ph in enumerate(scene.phases):
+        if ph.remove_walls:
+            return k - 1
+    return -1
+
+
+def choose_probe(state) -> int:
+    """The particle at the bottom centre of the mass: among those within one diameter of the
+    lowest, the one nearest the mass's mid-x (paper figs 4.6/4.7)."""
+    x, R = state["x"], state["radius"]
+    bottom = x[:, 1] - R
+    low = np.flatnonzero(bottom <= bottom.min() + 2 * R.max())
+    mid = 0.5 * ((x[:, 0] - R).min() + (x[:, 0] + R).max())
+    return int(low[np.argmin(np.abs(x[low, 0] - mid))])
+
+
+def probe_forces(contacts, probe: int):
+    """(max, min, sum) of the normal forces on the probe's contacts and bonds, N."""
+    sel = (contacts["i"] == probe) | (contacts["j"] == probe)
+    fn = contacts["normal_force"][sel]
+    if len(fn) == 0:
+        return 0.0, 0.0, 0.0
+    return float(fn.max()), float(fn.min()), float(fn.sum())
+
+
+def mass_extent(state):
+    x, R = state["x"], state["radius"]
+    return float((x[:, 0] - R).min()), float((x[:, 0] + R).max()), float((x[:, 1] + R).max())
+
+
+def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
+    """The summary.json numbers (SI units in the names)."""
+    s, c = sim.state(), sim.contacts()
+    n = sim.config.n
+    speed = np.linalg.norm(s["v"], axis=1)
+    rest = speed < rest_speed
+    x, R = s["x"], s["radius"]
+    pp = (c["j"] >= 0) & ~c["bonded"]
+    fn = c["normal_force"][~c["bonded"]]
+    out = {
+        "scene": sim.scene.name, "particles": n,
+        "clusters": int(len(np.unique(s["cluster"][s["cluster"] >= 0]))),
+        "bonds": int(c["bonded"].sum()), "steps": sim.steps, "simulated_time_s": sim.time,
+        "dt_s": sim.dt, "precision": sim.precision, "arch": sim.arch, "integrator": sim.config.integrator,
+        "normal_model": sim.config.normal, "damping": sim.config.damping,
+        "final_height_m": float((x[:, 1] + R).max()),
+        "contacts": int(pp.sum()), "wall_contacts": int((c["j"] < 0).sum()),
+        # 2 x (particle-particle contacts, bonds excluded) / particles
+        "coordination_number": float(2 * pp.sum() / n) if n else 0.0,
+        "mean_normal_force_N": float(fn.mean()) if len(fn) else 0.0,
+        "max_normal_force_N": float(fn.max()) if len(fn) else 0.0,
+        "kinetic_energy_J": sim.kinetic_energy(), "max_speed_m_s": float(speed.max()),
+        "moving_particles": int((~rest).sum()), "slot_regrows": sim.regrows,
+        "particles_outside_domain": int(outside_domain(sim, x)),
+    }
+    if initial is not None:
+        left, right = initial["left_m"], initial["right_m"]
+        xs = x[rest]
+        Rs = R[rest]
+        runout = 0.0
+        if len(xs):  # from the initial mass's side (its wall) to the farthest particle at rest
+            runout = max(0.0, float((xs[:, 0] + Rs).max() - right), float(left - (xs[:, 0] - Rs).min()))
+        out.update({"runout_m": runout, "initial_height_m": initial["height_m"],
+                    "initial_left_m": left, "initial_right_m": right, "probe_particle": initial["probe"]})
+    return out
+
+
+def outside_domain(sim, x):
+    (x0, y0), (x1, y1) = sim.scene.domain.min, sim.scene.domain.max
+    return np.sum((x[:, 0] < x0) | (x[:, 0] > x1) | (x[:, 1] < y0) | (x[:, 1] > y1))
+
+
+def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
+    scene = sim.scene
+    phases = scene.phases or (_default_phase(scene),)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    wall0 = _time.perf_counter()
+    init_at = initial_phase_index(scene) if scene.phases else -1
+    initial = None
+    history = []
+    probe = None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", bar_format=
+                   "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+
+    def mark_initial():
+        nonlocal initial, probe
+        st = sim.state()
+        left, right, height = mass_extent(st)
+        probe = choose_probe(st)
+        initial = {"left_m": left, "right_m": right, "height_m": height, "probe": probe, "time_s": sim.time}
+        if out is not None:
+            sim.save(out / "initial.npz", extra={"initial": initial})
+
+    def record(phase_name):
+        c = sim.contacts()
+        s = sim.state()
+        pmax = pmin = psum = float("nan")
+        if probe is not None:
+            pmax, pmin, psum = probe_forces(c, probe)
+        history.append([sim.time, phase_name, sim.kinetic_energy(), int((~c["bonded"]).sum()),
+                        int((c["bonded"] & (c["normal_force"] < 0)).sum()),
+                        float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum])
+
+    if init_at == -1:
+        mark_initial()
+    rest_speed = phases[-1].rest_speed
+    for k, ph in enumerate(phases):
+        if ph.remove_walls:
+            sim.remove_walls(ph.remove_walls)
+        sim.dt = builder.resolve_dt(scene, sim.bodies, ph.dt)
+        t_start = sim.time
+        every_hist = max(1, round(scene.output.history_interval / sim.dt))
+        every_rest = max(1, round(scene.output.rest_check_interval / sim.dt))
+        total = max(1, round(ph.duration / sim.dt))
+        done = 0
+        record(ph.name)
+        while done < total:
+            # step to the next history row or rest check, whichever comes first
+            nxt = min(total, (done // every_hist + 1) * every_hist, (done // every_rest + 1) * every_rest)
+            sim.step(nxt - done)
+            if bar is not None:
+                bar.set_description(f"{scene.name}: {ph.name or k}")
+                bar.update(nxt * sim.dt - done * sim.dt)
+            done = nxt
+            if done % every_hist == 0 or done == total:
+                record(ph.name)
+                if not math.isfinite(history[-1][2]):
+                    raise FloatingPointError(f"{scene.name}: the state is not finite at t = {sim.time:.6g} s "
+                                             f"(step {sim.steps}); lower dt or check the initial overlaps")
+            if ph.until == "rest" and done % every_rest == 0:
+                if np.linalg.norm(sim.state()["v"], axis=1).max() < ph.rest_speed:
+                    break
+        if bar is not None:
+            bar.update(ph.duration - (sim.time - t_start))
+        if k == init_at:
+            mark_initial()
+    if bar is not None:
+        bar.close()
+    summary = summarize(sim, initial, rest_speed)
+    summary["wall_time_s"] = _time.perf_counter() - wall0
+    summary["step_wall_time_s"] = sim.step_wall_s
+    summary["particle_steps_per_s"] = sim.config.n * sim.steps / sim.step_wall_s if sim.step_wall_s else 0.0
+    if out is not None:
+        with open(out / "history.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(HISTORY_COLUMNS)
+            w.writerows(history)
+        sim.save(out / "final.npz", extra={"initial": initial})
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _default_phase(scene):
+    from .scene import Phase
+
+    return Phase(name="run", until="duration", duration=scene.simulation.duration)

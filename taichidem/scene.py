@@ -1,0 +1,478 @@
+"""Scene: a plain, validated, frozen description of a simulation.
+
+A scene comes from a TOML file (`load_scene`) or a Python dict (`Scene.from_dict`); both go
+through the same schema, so a typo in either gives the same one-line error naming the file, the
+key and the fix. Nothing here touches Taichi: a Scene can be built and tested without it.
+
+Units are SI throughout (m, s, kg, Pa, N).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional, Union
+
+__all__ = ["Scene", "SceneError", "load_scene"]
+
+
+class SceneError(ValueError):
+    """A scene is malformed. The message is one line: where, which key, and the fix."""
+
+    def __init__(self, source: str, key: str, problem: str, fix: str = ""):
+        self.source, self.key, self.problem, self.fix = source, key, problem, fix
+        msg = f"{source}: {key}: {problem}"
+        if fix:
+            msg += f"; fix: {fix}"
+        super().__init__(msg)
+
+
+Vec2 = tuple[float, float]
+
+# --------------------------------------------------------------------------------------------
+# Sections. Each dataclass is one TOML table; its fields are the allowed keys, with defaults.
+# `_check(self, err)` adds the range checks that types alone cannot express.
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SimulationSection:
+    dt: Union[float, Literal["auto"]] = "auto"  # s, or "auto": dt_safety x min(Rayleigh, oscillator)
+    dt_safety: float = 0.1  # fraction of the critical estimate that dt = "auto" takes
+    duration: float = 1.0  # s; the run's length when there are no [[phases]]
+    precision: Literal["f32", "f64"] = "f32"
+    seed: int = 0
+    gravity: Vec2 = (0.0, -9.81)  # m/s^2
+    integrator: Literal["euler", "verlet"] = "euler"  # semi-implicit Euler is the paper's
+    inertia: Literal["sphere", "disk"] = "sphere"  # I = 2/5 m R^2 (paper's mass is a sphere's) or 1/2 m R^2
+    expected_overlap: float = 0.05  # overlap / R* used for the oscillator dt estimate
+
+    def _check(self, err):
+        if self.dt != "auto" and not self.dt > 0:
+            err("dt", f"must be > 0 s or \"auto\" (got {self.dt})", "set dt = 2e-6 (the paper's) or \"auto\"")
+        _positive(err, self, "dt_safety", "duration", "expected_overlap")
+        if self.dt_safety > 1:
+            err("dt_safety", f"must be <= 1 (got {self.dt_safety})", "use a fraction of the critical step, e.g. 0.1")
+
+
+@dataclass(frozen=True)
+class DomainSection:
+    min: Vec2 = (-1.0, -0.01)  # m; the cell grid covers [min, max]; a particle outside is clamped
+    max: Vec2 = (1.0, 1.0)  # to the edge cells (slower, still exact) and counted in the summary
+
+    def _check(self, err):
+        if not (self.max[0] > self.min[0] and self.max[1] > self.min[1]):
+            err("max", f"must exceed min in x and y (min={list(self.min)}, max={list(self.max)})",
+                "give max = [xmax, ymax] with xmax > xmin and ymax > ymin")
+
+
+@dataclass(frozen=True)
+class ContactSection:
+    normal: Literal["paper", "hertz", "linear"] = "paper"
+    damping: Literal["critical", "restitution", "none"] = "critical"
+    damping_mass: Literal["particle", "reduced"] = "particle"
+    restitution: float = 0.5  # coefficient of restitution, for damping = "restitution"
+    friction: float = 0.05  # Coulomb coefficient mu (paper Table 4.1)
+    stiffness: Optional[float] = None  # N/m, for normal = "linear"
+    shear_ratio: Optional[float] = None  # K_s / K_n; default Mindlin 2(1-nu)/(2-nu)
+
+    def _check(self, err):
+        if self.normal == "linear" and self.stiffness is None:
+            err("stiffness", "is required for normal = \"linear\"", "set stiffness = 1e3 (N/m)")
+        if self.stiffness is not None:
+            _positive(err, self, "stiffness")
+        if self.shear_ratio is not None and self.shear_ratio < 0:
+            err("shear_ratio", f"must be >= 0 (got {self.shear_ratio})", "remove it for Mindlin's ratio")
+        if not 0 < self.restitution <= 1:
+            err("restitution", f"must be in (0, 1] (got {self.restitution})", "use e.g. 0.5")
+        if self.friction < 0:
+            err("friction", f"must be >= 0 (got {self.friction})", "use e.g. 0.05 (the paper's)")
+
+
+@dataclass(frozen=True)
+class BondsSection:
+    stiffness: Optional[float] = None  # N/m; default: Hertz tangent stiffness at reference_overlap
+    reference_overlap: float = 0.01  # overlap / R* at which the default bond stiffness is taken
+    shear_ratio: Optional[float] = None  # K_s / K_n of a bond; default the contact's
+    rotational_ratio: float = 1.0  # K_rot = rotational_ratio * K_n * R_i * R_j (N m / rad)
+
+    def _check(self, err):
+        if self.stiffness is not None:
+            _positive(err, self, "stiffness")
+        _positive(err, self, "reference_overlap")
+        if self.rotational_ratio < 0:
+            err("rotational_ratio", f"must be >= 0 (got {self.rotational_ratio})", "use 1.0")
+
+
+@dataclass(frozen=True)
+class EffectsSection:
+    gravity: bool = True
+    friction: bool = True  # off: no shear spring at all (contacts are frictionless)
+    damping: bool = True
+    rotation: bool = True  # off: particles do not spin
+    bonds: bool = True  # off: cluster members are independent particles
+
+
+@dataclass(frozen=True)
+class OutputSection:
+    history_interval: float = 1e-3  # s of simulated time between history.csv rows
+    rest_check_interval: float = 5e-3  # s between "at rest" checks
+    fps: float = 50.0  # frames per simulated second (the renderer's)
+
+    def _check(self, err):
+        _positive(err, self, "history_interval", "rest_check_interval", "fps")
+
+
+@dataclass(frozen=True)
+class Material:
+    _required = ("name", "density", "young_modulus", "poisson_ratio")
+    name: str = ""
+    density: float = 0.0  # kg/m^3
+    young_modulus: float = 0.0  # Pa
+    poisson_ratio: float = 0.0
+
+    def _check(self, err):
+        if not self.name:
+            err("name", "is missing", "give each material a name")
+        _positive(err, self, "density", "young_modulus")
+        if not -1 < self.poisson_ratio < 0.5:
+            err("poisson_ratio", f"must be in (-1, 0.5) (got {self.poisson_ratio})", "use e.g. 0.28")
+
+
+@dataclass(frozen=True)
+class Particle:
+    _required = ("x", "y", "radius", "material")
+    x: float = 0.0  # m
+    y: float = 0.0  # m
+    radius: float = 0.0  # m
+    vx: float = 0.0  # m/s
+    vy: float = 0.0
+    omega: float = 0.0  # rad/s
+    material: str = ""
+    cluster: int = -1  # >= 0: members of one cluster that touch are bonded
+
+    def _check(self, err):
+        _positive(err, self, "radius")
+
+
+@dataclass(frozen=True)
+class Wall:
+    _required = ("name", "point", "normal")
+    name: str = ""
+    point: Vec2 = (0.0, 0.0)  # m, a point on the wall
+    normal: Vec2 = (0.0, 1.0)  # points into the half-plane where particles live
+
+    def _check(self, err):
+        if not self.name:
+            err("name", "is missing", "give each wall a name such as \"floor\"")
+        if math.hypot(*self.normal) < 1e-12:
+            err("normal", "must not be zero", "give a direction such as [0, 1]")
+
+
+SHAPES = ("pair", "triangle", "line3", "diamond", "el")
+
+
+@dataclass(frozen=True)
+class Generator:
+    _required = ("count", "radius", "material", "region")
+    kind: Literal["spheres", "clusters"] = "spheres"
+    count: int = 0  # number of grains (spheres, or clusters)
+    radius: float = 0.0  # m, of each particle
+    material: str = ""
+    region: tuple[Vec2, Vec2] = ((0.0, 0.0), (0.0, 0.0))  # [[x0, y0], [x1, y1]] m, filled from the bottom
+    shapes: tuple[str, ...] = ("triangle", "diamond", "el")  # for kind = "clusters"
+    spacing: float = 1.05  # lattice pitch / grain diameter
+    jitter: float = 0.5  # random shift, as a fraction of the free gap
+    speed: float = 0.0  # m/s, random initial speed scale
+
+    def _check(self, err):
+        if self.count < 1:
+            err("count", f"must be >= 1 (got {self.count})", "give the number of grains")
+        _positive(err, self, "radius")
+        (x0, y0), (x1, y1) = self.region
+        if not (x1 > x0 and y1 > y0):
+            err("region", f"must be [[x0, y0], [x1, y1]] with x1 > x0, y1 > y0 (got {self.region})",
+                "give the box to fill")
+        if self.spacing < 1:
+            err("spacing", f"must be >= 1 (got {self.spacing})", "use 1.05")
+        for s in self.shapes:
+            if s not in SHAPES:
+                err("shapes", f"unknown shape {s!r}", f"use some of {list(SHAPES)}")
+        if self.kind == "clusters" and not self.shapes:
+            err("shapes", "is empty", f"use some of {list(SHAPES)}")
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str = ""
+    remove_walls: tuple[str, ...] = ()  # walls removed when the phase starts
+    until: Literal["rest", "duration"] = "duration"
+    duration: float = 1.0  # s: the length, or the cap for until = "rest"
+    rest_speed: float = 0.01  # m/s: at rest when no particle moves faster
+    dt: Union[float, Literal["auto"], None] = None  # s; None: the scene's dt
+    initial_state: bool = False  # the state at this phase's end is "the initial state"
+
+    def _check(self, err):
+        _positive(err, self, "duration", "rest_speed")
+        if self.dt is not None and self.dt != "auto" and not self.dt > 0:
+            err("dt", f"must be > 0 s (got {self.dt})", "remove it to use the scene's dt")
+
+
+SECTIONS = {  # TOML table -> (dataclass, is an array of tables)
+    "simulation": (SimulationSection, False),
+    "domain": (DomainSection, False),
+    "contact": (ContactSection, False),
+    "bonds": (BondsSection, False),
+    "effects": (EffectsSection, False),
+    "output": (OutputSection, False),
+    "materials": (Material, True),
+    "particles": (Particle, True),
+    "walls": (Wall, True),
+    "generators": (Generator, True),
+    "phases": (Phase, True),
+}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene. Build it with `load_scene(path)` or `Scene.from_dict(d)`."""
+
+    name: str
+    source: str
+    simulation: SimulationSection = field(default_factory=SimulationSection)
+    domain: DomainSection = field(default_factory=DomainSection)
+    contact: ContactSection = field(default_factory=ContactSection)
+    bonds: BondsSection = field(default_factory=BondsSection)
+    effects: EffectsSection = field(default_factory=EffectsSection)
+    output: OutputSection = field(default_factory=OutputSection)
+    materials: tuple[Material, ...] = ()
+    particles: tuple[Particle, ...] = ()
+    walls: tuple[Wall, ...] = ()
+    generators: tuple[Generator, ...] = ()
+    phases: tuple[Phase, ...] = ()
+    raw: dict = field(default_factory=dict, compare=False, repr=False)  # the input, for checkpoints
+
+    @staticmethod
+    def from_dict(d: dict, name: str = "scene", source: str = "<dict>") -> "Scene":
+        """Validate a dict with the TOML file's structure. Raises SceneError."""
+        if not isinstance(d, dict):
+            raise SceneError(source, "<top>", f"a scene is a table, got {type(d).__name__}")
+        d = copy.deepcopy(d)
+        name = d.pop("name", name)
+        if not isinstance(name, str) or not name:
+            raise SceneError(source, "name", f"must be a non-empty string (got {name!r})")
+        kwargs = {}
+        for key, value in d.items():
+            if key not in SECTIONS:
+                raise SceneError(source, key, "unknown section",
+                                 f"use one of {sorted(SECTIONS)} (check the spelling)")
+            cls, many = SECTIONS[key]
+            if many:
+                if not isinstance(value, list):
+                    raise SceneError(source, key, f"must be an array of tables [[{key}]]",
+                                     f"write [[{key}]] for each entry")
+                kwargs[key] = tuple(_build(cls, v, source, f"{key}[{k}]") for k, v in enumerate(value))
+            else:
+                kwargs[key] = _build(cls, value, source, f"[{key}]")
+        scene = Scene(name=name, source=source, raw={"name": name, **d}, **kwargs)
+        scene._cross_check()
+        return scene
+
+    def with_overrides(self, overrides: list[str]) -> "Scene":
+        """A new scene with `section.key=value` overrides (value parsed as TOML, else a string)."""
+        return Scene.from_dict(apply_overrides(self.raw, overrides, self.source), self.name, self.source)
+
+    # ----------------------------------------------------------------------------------------
+    def material_index(self, name: str) -> int:
+        return [m.name for m in self.materials].index(name)
+
+    def _cross_check(self):
+        src = self.source
+        names = [m.name for m in self.materials]
+        if len(set(names)) != len(names):
+            raise SceneError(src, "materials", "two materials share a name", "give each a unique name")
+        for what, items in (("particles", self.particles), ("generators", self.generators)):
+            for k, p in enumerate(items):
+                if p.material not in names:
+                    raise SceneError(src, f"{what}[{k}].material", f"unknown material {p.material!r}",
+                                     f"use one of {names} or add a [[materials]] entry")
+        (x0, y0), (x1, y1) = self.domain.min, self.domain.max
+        for k, p in enumerate(self.particles):
+            if not (x0 <= p.x <= x1 and y0 <= p.y <= y1):
+                raise SceneError(src, f"particles[{k}]", f"at ({p.x}, {p.y}) m is outside the domain "
+                                 f"[{x0}, {x1}] x [{y0}, {y1}]", "move it or enlarge [domain]")
+        for k, g in enumerate(self.generators):
+            (gx0, gy0), (gx1, gy1) = g.region
+            if not (x0 <= gx0 and gx1 <= x1 and y0 <= gy0 and gy1 <= y1):
+                raise SceneError(src, f"generators[{k}].region", "reaches outside the domain",
+                                 "shrink the region or enlarge [domain]")
+        wall_names = [w.name for w in self.walls]
+        if len(set(wall_names)) != len(wall_names):
+            raise SceneError(src, "walls", "two walls share a name", "give each a unique name")
+        for k, ph in enumerate(self.phases):
+            for w in ph.remove_walls:
+                if w not in wall_names:
+                    raise SceneError(src, f"phases[{k}].remove_walls", f"unknown wall {w!r}",
+                                     f"use one of {wall_names}")
+        if not self.particles and not self.generators:
+            raise SceneError(src, "particles", "the scene has no particles",
+                             "add [[particles]] or a [[generators]] entry")
+
+
+def load_scene(path: Union[str, Path]) -> Scene:
+    """Read and validate a TOML scene file. Raises SceneError with a one-line message."""
+    path = Path(path)
+    src = str(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise SceneError(src, "<file>", f"cannot be read ({e.strerror})", "check the path") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(src, "<toml>", f"is not valid TOML ({e})", "fix the syntax at that line") from None
+    return Scene.from_dict(data, name=path.stem, source=src)
+
+
+def apply_overrides(raw: dict, overrides: list[str], source: str = "--set") -> dict:
+    """Apply `section.key=value` strings to a copy of a raw scene dict."""
+    d = copy.deepcopy(raw)
+    for item in overrides or []:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise SceneError("--set", item, "must look like section.key=value", "e.g. --set simulation.dt=1e-5")
+        path, text = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word such as hertz
+        *parents, key = path.strip().split(".")
+        node = d
+        for p in parents:
+            if isinstance(node, list):
+                try:
+                    node = node[int(p)]
+                except (ValueError, IndexError):
+                    raise SceneError("--set", path, f"no entry {p!r}", "index arrays as phases.1.dt") from None
+            else:
+                node = node.setdefault(p, {})
+        if isinstance(node, list):
+            raise SceneError("--set", path, "names an array", "index it, e.g. phases.1.dt=1e-5")
+        node[key] = value
+    return d
+
+
+# --------------------------------------------------------------------------------------------
+# The schema walker: checks unknown keys and types from the dataclass annotations.
+# --------------------------------------------------------------------------------------------
+
+
+def _positive(err, obj, *names):
+    for n in names:
+        v = getattr(obj, n)
+        if not v > 0:
+            err(n, f"must be > 0 (got {v})", "give a positive value in SI units")
+
+
+def _type_name(tp) -> str:
+    origin = typing.get_origin(tp)
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is str:
+        return "a string"
+    if tp is bool:
+        return "true or false"
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is Union:
+        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_type_name(args[0])}s"
+        return f"a list of {len(args)} ({', '.join(_type_name(a) for a in args)})"
+    return str(tp)
+
+
+class _Bad(Exception):
+    pass
+
+
+def _coerce(tp, v):
+    """Return v converted to annotation tp, or raise _Bad."""
+    origin = typing.get_origin(tp)
+    if tp is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise _Bad
+        v = float(v)
+        if not math.isfinite(v):
+            raise _Bad
+        return v
+    if tp is int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise _Bad
+        return v
+    if tp is str:
+        if not isinstance(v, str):
+            raise _Bad
+        return v
+    if tp is bool:
+        if not isinstance(v, bool):
+            raise _Bad
+        return v
+    if origin is Literal:
+        if v not in typing.get_args(tp) or isinstance(v, bool):
+            raise _Bad
+        return v
+    if origin is Union:
+        for a in typing.get_args(tp):
+            if a is type(None):
+                continue
+            try:
+                return _coerce(a, v)
+            except _Bad:
+                pass
+        raise _Bad
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(v, (list, tuple)):
+            raise _Bad
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], e) for e in v)
+        if len(v) != len(args):
+            raise _Bad
+        return tuple(_coerce(a, e) for a, e in zip(args, v))
+    raise _Bad
+
+
+def _build(cls, data, source: str, where: str):
+    if not isinstance(data, dict):
+        raise SceneError(source, where, f"must be a table, got {type(data).__name__}",
+                         f"write it as [{where.split('[')[0].strip('[]')}] with key = value lines")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    values = {}
+    for key, v in data.items():
+        if key not in names:
+            raise SceneError(source, f"{where}.{key}", "unknown key",
+                             f"use one of {names} (check the spelling)")
+        try:
+            values[key] = _coerce(hints[key], v)
+        except _Bad:
+            raise SceneError(source, f"{where}.{key}", f"must be {_type_name(hints[key])} (got {v!r})",
+                             "correct the value") from None
+    for key in getattr(cls, "_required", ()):
+        if key not in data:
+            raise SceneError(source, f"{where}.{key}", "is missing", f"add {key} = ... to this entry")
+    obj = cls(**values)
+    check = getattr(obj, "_check", None)
+    if check:
+        def err(key, problem, fix=""):
+            raise SceneError(source, f"{where}.{key}", problem, fix)
+        check(err)
+    return obj

@@ -1,0 +1,253 @@
+"""Simulation: Scene -> Bodies (numpy) -> Fields + kernels (Taichi) -> steps; the Python API.
+
+    sim = taichidem.Simulation(scene, arch="cpu", precision=None)
+    sim.step(1000); sim.time; sim.state(); sim.contacts()
+    sim.run(out_dir)          # the scene's whole protocol (phases), writing outputs
+
+Taichi has one runtime per process: building a Simulation with another arch or precision than
+the previous one re-initialises Taichi, which invalidates the previous Simulation.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time as _time
+from pathlib import Path
+
+import numpy as np
+import taichi as ti
+
+from . import builder
+from .kernels import Config, Fields, make_kernels
+from .laws import restitution_beta
+from .scene import Scene
+
+ARCHS = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan"}
+_runtime = {"key": None}
+
+# Below this many particles one kernel launch runs many steps with serial loops, which beats a
+# parallel dispatch per step (benchmarks/NOTES.md); above it each step is one parallel launch.
+SERIAL_BELOW = 4000
+CHUNK_STEPS = 200  # steps between overflow checks (and snapshots to redo from)
+
+
+def init_taichi(arch: str = "cpu", precision: str = "f32"):
+    """(Re)initialise Taichi for an arch and precision, only when they change."""
+    key = (arch, precision)
+    if _runtime["key"] == key:
+        return
+    if arch not in ARCHS:
+        raise ValueError(f"arch {arch!r}: use one of {sorted(ARCHS)}")
+    fp = ti.f32 if precision == "f32" else ti.f64
+    ti.init(arch=getattr(ti, ARCHS[arch]), default_fp=fp, default_ip=ti.i32, log_level=ti.WARN,
+            random_seed=0)
+    _runtime["key"] = key
+
+
+class Simulation:
+    def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 8):
+        self.scene = scene
+        self.arch = arch
+        self.precision = precision or scene.simulation.precision
+        init_taichi(arch, self.precision)
+        self.bodies = b = builder.build(scene)
+        self.dt = builder.resolve_dt(scene, b, None)  # s; phases may change it
+        self.time = 0.0  # s
+        self.steps = 0
+        self.regrows = 0
+        self.step_wall_s = 0.0  # wall time spent in step()
+        fx, c = scene.effects, scene.contact
+        n = b.n
+        rmax = float(b.radius.max())
+        cell = 2.0 * rmax * 1.0001  # the largest contact distance; neighbours are in the 9 cells around
+        (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
+        grid_shape = (max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell)))
+        use_bonds = fx.bonds and len(b.bonds) > 0
+        bond_slots = int(np.bincount(b.bonds.ravel(), minlength=n).max()) if use_bonds else 0
+        damping = c.damping if fx.damping else "none"
+        kb = builder.default_bond_stiffness(scene, b) if use_bonds else 0.0
+        contact_ratio = c.shear_ratio if c.shear_ratio is not None else -1.0
+        self.config = Config(
+            n=n, slots=slots, bond_slots=bond_slots, n_walls=len(b.wall_names), grid_origin=(x0, y0),
+            cell_size=cell, grid_shape=grid_shape, real=self.precision, normal=c.normal, damping=damping,
+            reduced_mass=c.damping_mass == "reduced", beta=restitution_beta(c.normal, c.restitution),
+            mu=c.friction, k_linear=float(c.stiffness or 0.0), shear_ratio=contact_ratio,
+            gravity=tuple(scene.simulation.gravity) if fx.gravity else (0.0, 0.0), friction=fx.friction and
+            c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator, bond_kn=kb,
+            bond_shear_ratio=(scene.bonds.shear_ratio if scene.bonds.shear_ratio is not None else
+                              (c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.mean()))),
+            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0, serial=n < SERIAL_BELOW)
+        self._allocate(self.config)
+        self._upload_bodies()
+
+    # ---------------------------------------------------------------- fields
+    def _allocate(self, cfg: Config):
+        self.config = cfg
+        self.fields = Fields(cfg)
+        self.kernels = make_kernels(cfg, self.fields)
+
+    def _put(self, name: str, a):
+        """Upload an array to a field, casting floats to the simulation's precision."""
+        a = np.asarray(a)
+        if a.dtype.kind == "f":
+            a = a.astype(np.float32 if self.precision == "f32" else np.float64)
+        getattr(self.fields, name).from_numpy(a)
+
+    def _upload_bodies(self):
+        b, cfg = self.bodies, self.config
+        for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia", "compliance", "shear_ratio",
+                     "cluster"):
+            self._put(name, getattr(b, name))
+        self._put("inv_mass", 1.0 / b.mass)
+        self._put("inv_inertia", 1.0 / b.inertia)
+        if cfg.n_walls:
+            self._put("w_point", b.wall_point)
+            self._put("w_normal", b.wall_normal)
+            self._put("w_on", np.ones(cfg.n_walls, dtype=np.int32))
+        if cfg.bonds:
+            n, B = cfg.n, cfg.bond_slots
+            bj = -np.ones((n, B), dtype=np.int32); bl = np.zeros((n, B)); cnt = np.zeros(n, dtype=np.int32)
+            for (i, j), L in zip(b.bonds, b.bond_length):
+                for p, q in ((i, j), (j, i)):
+                    bj[p, cnt[p]] = q; bl[p, cnt[p]] = L; cnt[p] += 1
+            self._put("b_j", bj); self._put("b_length", bl); self._put("b_count", cnt)
+
+    # ---------------------------------------------------------------- stepping
+    def step(self, n: int = 1, dt: float | None = None):
+        """Advance n steps of dt seconds (default self.dt). Contact slots that overflow are regrown
+        and the chunk is redone from its snapshot, never truncated."""
+        dt = self.dt if dt is None else float(dt)
+        t0 = _time.perf_counter()
+        done = 0
+        while done < n:
+            k = min(CHUNK_STEPS, n - done)
+            snap = self.fields.to_numpy()
+            self._launch(k, dt)
+            need = int(self.fields.overflow.to_numpy()[0])
+            if need > self.config.slots:
+                self._regrow(max(2 * self.config.slots, need + 2), snap)
+                continue  # redo this chunk with room for every contact
+            done += k
+            self.steps += k
+            self.time += k * dt
+        ti.sync()
+        self.step_wall_s += _time.perf_counter() - t0
+
+    def _launch(self, k: int, dt: float):
+        if self.config.serial:
+            self.kernels.run_serial(k, dt)
+        else:
+            for _ in range(k):
+                self.kernels.run_parallel(dt)
+
+    def _regrow(self, slots: int, snap: dict):
+        import dataclasses
+
+        self.fields.destroy()
+        self._allocate(dataclasses.replace(self.config, slots=slots))
+        snap["overflow"] = np.zeros(1, dtype=np.int32)
+        self.fields.from_numpy(snap)
+        self.regrows += 1
+
+    def remove_walls(self, names):
+        on = self.fields.w_on.to_numpy()
+        for name in names:
+            on[self.bodies.wall_names.index(name)] = 0
+        self.fields.w_on.from_numpy(on)
+
+    def walls_on(self) -> dict:
+        if not self.config.n_walls:
+            return {}
+        on = self.fields.w_on.to_numpy()
+        return {name: bool(on[k]) for k, name in enumerate(self.bodies.wall_names)}
+
+    # ---------------------------------------------------------------- observers' view (numpy)
+    def state(self) -> dict:
+        """Particle state as numpy float64/int arrays: x (N,2) m, v (N,2) m/s, omega (N,) rad/s,
+        phi (N,) rad, radius, mass, cluster. For Verlet, v is the synchronous estimate."""
+        f = self.fields
+        v = f.v.to_numpy().astype(np.float64)
+        w = f.omega.to_numpy().astype(np.float64)
+        if self.config.integrator == "verlet":
+            v = v + 0.5 * self.dt * f.acc.to_numpy()
+            w = w + 0.5 * self.dt * f.alpha.to_numpy()
+        return {"x": f.x.to_numpy().astype(np.float64), "v": v, "omega": w,
+                "phi": f.phi.to_numpy().astype(np.float64), "radius": self.bodies.radius.copy(),
+                "mass": self.bodies.mass.copy(), "cluster": self.bodies.cluster.copy()}
+
+    def contacts(self) -> dict:
+        """Every contact and bond once: i, j (a wall is j = -1 - wall_index), overlap (m),
+        normal_force (N, compression positive; a bond's may be negative: tension), shear_force (N),
+        bonded (bool)."""
+        f, cfg = self.fields, self.config
+        x = f.x.to_numpy().astype(np.float64)
+        R = self.bodies.radius
+        cnt = f.c_count.to_numpy()
+        rows = np.repeat(np.arange(cfg.n), cnt)
+        cols = np.concatenate([np.arange(c) for c in cnt]) if cfg.n else np.zeros(0, int)
+        cols = cols.astype(np.int64)
+        j = f.c_j.to_numpy()[rows, cols]
+        fn = f.c_fn.to_numpy()[rows, cols].astype(np.float64)
+        fs = f.c_fs.to_numpy()[rows, cols].astype(np.float64) if cfg.friction else np.zeros_like(fn)
+        keep = (j > rows) | (j < 0)
+        i, j, fn, fs = rows[keep], j[keep], fn[keep], fs[keep]
+        overlap = np.empty(len(i))
+        pp = j >= 0
+        overlap[pp] = R[i[pp]] + R[j[pp]] - np.linalg.norm(x[j[pp]] - x[i[pp]], axis=1)
+        w = -1 - j[~pp]
+        wp, wn = self.bodies.wall_point, self.bodies.wall_normal
+        overlap[~pp] = R[i[~pp]] - np.einsum("ij,ij->i", x[i[~pp]] - wp[w], wn[w]) if len(w) else 0.0
+        bonded = np.zeros(len(i), dtype=bool)
+        if cfg.bonds:
+            bc = f.b_count.to_numpy()
+            br = np.repeat(np.arange(cfg.n), bc)
+            bcol = np.concatenate([np.arange(c) for c in bc]).astype(np.int64)
+            bj = f.b_j.to_numpy()[br, bcol]
+            keep = bj > br
+            br, bcol, bj = br[keep], bcol[keep], bj[keep]
+            bfn = f.b_fn.to_numpy()[br, bcol].astype(np.float64)
+            bfs = f.b_fs.to_numpy()[br, bcol].astype(np.float64)
+            blen = f.b_length.to_numpy()[br, bcol].astype(np.float64)
+            bov = blen - np.linalg.norm(x[bj] - x[br], axis=1)
+            i = np.concatenate([i, br]); j = np.concatenate([j, bj]); fn = np.concatenate([fn, bfn])
+            fs = np.concatenate([fs, bfs]); overlap = np.concatenate([overlap, bov])
+            bonded = np.concatenate([bonded, np.ones(len(br), dtype=bool)])
+        return {"i": i.astype(np.int64), "j": j.astype(np.int64), "overlap": overlap, "normal_force": fn,
+                "shear_force": fs, "bonded": bonded}
+
+    def kinetic_energy(self) -> float:
+        """Translational + rotational kinetic energy, J."""
+        s = self.state()
+        return float(0.5 * np.sum(s["mass"] * np.sum(s["v"] ** 2, axis=1))
+                     + 0.5 * np.sum(self.bodies.inertia * s["omega"] ** 2))
+
+    # ---------------------------------------------------------------- checkpoints
+    def save(self, path, extra: dict | None = None):
+        """Write the whole state (fields, clock, scene) to an .npz that `Simulation.load` continues."""
+        path = Path(path)
+        arrays = {f"field_{k}": v for k, v in self.fields.to_numpy().items()}
+        meta = {"scene": self.scene.raw, "scene_name": self.scene.name, "source": self.scene.source,
+                "time": self.time, "steps": self.steps, "dt": self.dt, "precision": self.precision,
+                "slots": self.config.slots, "extra": extra or {}}
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
+        tmp.replace(path)  # atomic: a crash never leaves a half-written checkpoint
+
+    @classmethod
+    def load(cls, path, arch: str = "cpu") -> "Simulation":
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
+        scene = Scene.from_dict(meta["scene"], name=meta["scene_name"], source=meta["source"])
+        sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"])
+        sim.fields.from_numpy(arrays)
+        sim.time, sim.steps, sim.dt = meta["time"], meta["steps"], meta["dt"]
+        sim.loaded_extra = meta["extra"]
+        return sim
+
+    # ---------------------------------------------------------------- the protocol
+    def run(self, out_dir=None, progress: bool = False):
+        """Run the scene's phases, writing summary.json, history.csv, initial.npz, final.npz."""
+        from .protocol import run_protocol
+
+        return run_protocol(self, out_dir, progress=progress)
