@@ -4,20 +4,24 @@
 the Config asks for (no bond field for a scene without bonds, no shear history without friction);
 `make_kernels` closes the kernels over both, so every `ti.static` branch is fixed at build time.
 
-One step (`_step_body`):
-  1. grid: counting sort of particles into cells (serial loops: count, scan, scatter). Serial is
-     deterministic and, at these sizes, cheaper than a parallel dispatch (DESIGN.md).
-  2. forces + integration, one parallel loop over particles i, a *gather*: each particle finds its
-     own contacts in the 9 cells around it, computes every pair force itself (each pair twice, once
-     from each side, bit-identically) and sums only its own force, so no atomics and the same
-     result whatever the thread schedule. Contact history lives in fixed per-particle slots; a
-     particle with more contacts than slots raises `overflow`, and the caller regrows and redoes.
-     New positions go to x_new etc. (double buffer) so that every force sees time-t positions.
-  3. commit: x <- x_new (serial).
+One step:
+  1. neighbour list (Verlet list with a skin), rebuilt only when some particle has moved more
+     than skin/2 since the last build, so no contact can be missed in between. A rebuild sorts
+     particles into cells by counting sort (serial loops: count, scan, scatter; deterministic, and
+     at these sizes cheaper than a parallel dispatch, DESIGN.md), then lists for each particle
+     every particle within R_i + R_j + skin in the 9 cells around it, and every wall within
+     R_i + skin. Contact history lives in the neighbour slots and moves with them at a rebuild.
+  2. forces + integration, one parallel loop over particles i, a *gather*: each particle computes
+     every pair force in its own list itself (each pair twice, once from each side,
+     bit-identically) and sums only its own force, so no atomics and the same result whatever the
+     thread schedule. A list longer than its slots raises `overflow`; the caller restores the
+     snapshot, regrows and redoes, never truncates. New positions go to x_new (double buffer) so
+     that every force sees time-t positions.
+  3. commit: x <- x_new, and the rebuild test.
 """
-
 from dataclasses import dataclass
 
+import numpy as np
 import taichi as ti
 
 from . import laws
@@ -26,12 +30,13 @@ from . import laws
 @dataclass(frozen=True)
 class Config:
     n: int  # particles
-    slots: int  # contact slots per particle
+    slots: int  # neighbour (and contact history) slots per particle
     bond_slots: int  # bond slots per particle (0: no bond fields at all)
     n_walls: int
     grid_origin: tuple  # m
-    cell_size: float  # m, >= the largest contact distance 2 R_max
+    cell_size: float  # m, >= the largest list distance 2 R_max + skin
     grid_shape: tuple  # cells in x, y
+    skin: float  # m
     real: str  # "f32" | "f64"
     normal: str
     damping: str  # "critical" | "restitution" | "none" (effects.damping false -> "none")
@@ -58,10 +63,15 @@ class Config:
         return ti.f32 if self.real == "f32" else ti.f64
 
 
-class Fields:
-    """All Taichi fields of one simulation, in one SNode tree (freed together by `destroy`)."""
+# State that a step changes (and a snapshot saves); everything else is fixed model data.
+STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", "c_touch", "c_en", "c_fn",
+         "c_es", "c_fs", "b_es", "b_em", "b_fn", "b_fs", "rebuild")
 
-    # name -> (kind, per-particle shape suffix, needed-if); kind: v = 2-vector real, r = real, i = int
+
+class Fields:
+    """All Taichi fields of one simulation in one SNode tree (freed together by `destroy`), and a
+    device-side backup of the state (`backup`, `restore`) to redo a chunk from."""
+
     def __init__(self, cfg: Config):
         self.cfg = cfg
         real, n, S, B, W = cfg.dtype, cfg.n, cfg.slots, cfg.bond_slots, max(cfg.n_walls, 1)
@@ -70,13 +80,14 @@ class Fields:
         self.names = []
 
         def add(name, dtype, shape, vec=False):
-            f = ti.Vector.field(2, dtype) if vec else ti.field(dtype)
-            fb.dense(ti.ij if len(shape) == 2 else ti.i, shape).place(f)
-            setattr(self, name, f)
+            for nm in (name, "bak_" + name) if name in STATE else (name,):
+                f = ti.Vector.field(2, dtype) if vec else ti.field(dtype)
+                fb.dense(ti.ij if len(shape) == 2 else ti.i, shape).place(f)
+                setattr(self, nm, f)
             self.names.append(name)
 
         # particles: state (changes) and model (fixed)
-        for name in ("x", "v", "x_new", "v_new"):
+        for name in ("x", "v", "x_new", "v_new", "x_ref"):
             add(name, real, (n,), vec=True)
         for name in ("omega", "phi", "omega_new", "phi_new", "radius", "inv_mass", "mass", "inv_inertia",
                      "inertia", "compliance", "shear_ratio"):
@@ -85,14 +96,16 @@ class Fields:
         if cfg.integrator == "verlet":
             add("acc", real, (n,), vec=True)  # a and alpha of the previous step, for the predictor
             add("alpha", real, (n,))
-        # grid
+        # cell grid (used at rebuilds only)
         add("cell_count", ti.i32, (ncell,))
         add("cell_start", ti.i32, (ncell,))
         add("particle_cell", ti.i32, (n,))
         add("cell_particles", ti.i32, (n,))
-        # contacts: partner j (>= 0 a particle, -1 - w a wall), elastic normal force, total forces
-        add("c_count", ti.i32, (n,))
-        add("c_j", ti.i32, (n, S))
+        # neighbour slots: partner j (>= 0 a particle, -1 - w a wall) and that pair's contact:
+        # touching now, elastic normal force, total normal force (and shear, with friction)
+        add("nb_count", ti.i32, (n,))
+        add("nb_j", ti.i32, (n, S))
+        add("c_touch", ti.i32, (n, S))
         add("c_en", real, (n, S))
         add("c_fn", real, (n, S))
         if cfg.friction:
@@ -109,9 +122,19 @@ class Fields:
         add("w_point", real, (W,), vec=True)
         add("w_normal", real, (W,), vec=True)
         add("w_on", ti.i32, (W,))
-        # diagnostics
+        # flags: rebuild the list next step; largest list length seen (> slots: overflow);
+        # squared largest displacement since the last rebuild
+        add("rebuild", ti.i32, (1,))
         add("overflow", ti.i32, (1,))
+        add("max_disp2", real, (1,))
         self._tree = fb.finalize()
+        self.state_names = [nm for nm in STATE if nm in self.names]
+        self._make_backup()
+
+    def _make_backup(self):
+        names = self.state_names
+        self.backup = _copier([(getattr(self, nm), getattr(self, "bak_" + nm)) for nm in names], self.cfg.n)
+        self.restore = _copier([(getattr(self, "bak_" + nm), getattr(self, nm)) for nm in names], self.cfg.n)
 
     def destroy(self):
         self._tree.destroy()
@@ -120,9 +143,7 @@ class Fields:
         return {name: getattr(self, name).to_numpy() for name in self.names}
 
     def from_numpy(self, arrays: dict):
-        """Upload arrays; a (n, S_old) slot array goes into the first S_old columns."""
-        import numpy as np
-
+        """Upload arrays by name; a (n, S_old) slot array goes into the first S_old columns."""
         for name, a in arrays.items():
             if name not in self.names:
                 continue
@@ -134,13 +155,34 @@ class Fields:
             f.from_numpy(a)
 
 
+def _copier(pairs, n):
+    """A kernel copying each (src, dst) field pair: per-particle rows in one loop, flags after."""
+    rows = [(a, b) for a, b in pairs if a.shape[0] == n]
+    flags = [(a, b) for a, b in pairs if a.shape[0] != n]
+
+    @ti.kernel
+    def copy():
+        for i in range(n):
+            for a, b in ti.static(rows):
+                if ti.static(len(a.shape) == 2):
+                    for k in range(a.shape[1]):
+                        b[i, k] = a[i, k]
+                else:
+                    b[i] = a[i]
+        for a, b in ti.static(flags):
+            b[0] = a[0]
+
+    return copy
+
+
 def make_kernels(cfg: Config, f: Fields):
     """Compile the kernels of one Config over one Fields. Returns a namespace of kernels."""
     real = cfg.dtype
-    n, S, B = cfg.n, cfg.slots, cfg.bond_slots
+    n, S = cfg.n, cfg.slots
     nx, ny = cfg.grid_shape
     ox, oy = cfg.grid_origin
     inv_cell = 1.0 / cfg.cell_size
+    skin = cfg.skin
     gx, gy = cfg.gravity
     use_gravity = gx != 0.0 or gy != 0.0
     damp = cfg.damping
@@ -228,40 +270,103 @@ def make_kernels(cfg: Config, f: Fields):
         return rel.dot(nrm) * dt, v_s * dt, rel_d.dot(nrm), v_sd
 
     @ti.func
-    def pair_ratio(i, j):
-        r = ti.cast(cfg.shear_ratio, real)
-        if ti.static(cfg.shear_ratio < 0):
-            r = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
-        return r
+    def rebuild_grid():
+        """Counting sort of the particles into cells, when the `rebuild` flag is set (serial)."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            if f.rebuild[0] != 0:
+                for i in range(n):  # clear the counts of the cells used last time (O(n))
+                    f.cell_count[f.particle_cell[i]] = 0
+                for i in range(n):
+                    cx, cy = cell_of(f.x[i])
+                    c = cy * nx + cx
+                    f.particle_cell[i] = c
+                    f.cell_count[c] += 1
+                running = 0  # exclusive scan; cell_count becomes the fill pointer
+                for c in range(nx * ny):
+                    f.cell_start[c] = running
+                    running += f.cell_count[c]
+                    f.cell_count[c] = 0
+                for i in range(n):  # scatter: within a cell, particles stay in index order
+                    c = f.particle_cell[i]
+                    f.cell_particles[f.cell_start[c] + f.cell_count[c]] = i
+                    f.cell_count[c] += 1
 
     @ti.func
-    def grid_build():
-        # clear the counts of the cells used last step (O(n), not O(cells))
-        ti.loop_config(serialize=True)
-        for i in range(n):
-            f.cell_count[f.particle_cell[i]] = 0
-        ti.loop_config(serialize=True)
-        for i in range(n):
-            cx, cy = cell_of(f.x[i])
-            c = cy * nx + cx
-            f.particle_cell[i] = c
-            f.cell_count[c] += 1
-        ti.loop_config(serialize=True)
-        for _ in range(1):  # exclusive scan, then reuse cell_count as the fill pointer
-            running = 0
-            for c in range(nx * ny):
-                f.cell_start[c] = running
-                running += f.cell_count[c]
-                f.cell_count[c] = 0
-        ti.loop_config(serialize=True)
-        for i in range(n):  # scatter: within a cell, particles stay in index order
-            c = f.particle_cell[i]
-            f.cell_particles[f.cell_start[c] + f.cell_count[c]] = i
-            f.cell_count[c] += 1
+    def rebuild_row(i):
+        """Particle i's Verlet list: every particle within R_i + R_j + skin in the 9 cells around,
+        every wall within R_i + skin; history moves with the partner. Writes row i only, so the
+        rows can be rebuilt inside the parallel force loop."""
+        # this particle's history, copied so its slots can be rewritten in place
+        n_old = f.nb_count[i]
+        old_j = ti.Vector([-2] * S, dt=ti.i32)
+        old_touch = ti.Vector([0] * S, dt=ti.i32)
+        old_en = ti.Vector([0.0] * S, dt=real)
+        old_es = ti.Vector([0.0] * S, dt=real)
+        for k in ti.static(range(S)):
+            if k < n_old:
+                old_j[k] = f.nb_j[i, k]
+                old_touch[k] = f.c_touch[i, k]
+                old_en[k] = f.c_en[i, k]
+                if ti.static(cfg.friction):
+                    old_es[k] = f.c_es[i, k]
+        xi = f.x[i]
+        Ri = f.radius[i]
+        found = 0
+        cx, cy = cell_of(xi)
+        for q in range(9 + cfg.n_walls):  # the 3 x 3 cells around, row by row; then the walls
+            lo = 0
+            hi = 0
+            if q < 9:
+                qx = cx + q % 3 - 1
+                qy = cy + q // 3 - 1
+                if 0 <= qx < nx and 0 <= qy < ny:
+                    lo = f.cell_start[qy * nx + qx]
+                    hi = lo + f.cell_count[qy * nx + qx]
+            else:
+                lo = -1
+                hi = 0
+            for s in range(lo, hi):
+                j = -1 - (q - 9)  # a wall
+                near = False
+                if s >= 0:
+                    j = f.cell_particles[s]
+                    d = f.x[j] - xi
+                    reach = Ri + f.radius[j] + skin
+                    near = j != i and d.dot(d) < reach * reach
+                    if ti.static(cfg.bonds):  # bonded members meet through their bonds only
+                        near = near and not (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
+                else:
+                    w = q - 9
+                    near = f.w_on[w] != 0 and (xi - f.w_point[w]).dot(f.w_normal[w]) < Ri + skin
+                if near:
+                    if found < S:
+                        touch = 0
+                        e_n = 0.0
+                        e_s = 0.0
+                        for k in range(n_old):
+                            if old_j[k] == j:
+                                touch = old_touch[k]
+                                e_n = old_en[k]
+                                e_s = old_es[k]
+                        f.nb_j[i, found] = j
+                        f.c_touch[i, found] = touch
+                        f.c_en[i, found] = e_n
+                        f.c_fn[i, found] = 0.0
+                        if ti.static(cfg.friction):
+                            f.c_es[i, found] = e_s
+                            f.c_fs[i, found] = 0.0
+                    found += 1
+        f.nb_count[i] = ti.min(found, S)
+        if found > S:
+            ti.atomic_max(f.overflow[0], found)
+        f.x_ref[i] = xi
 
     @ti.func
     def forces_and_integrate(dt):
         for i in range(n):
+            if f.rebuild[0] != 0:
+                rebuild_row(i)
             xi = f.x[i]
             wi = f.omega[i]
             Ri = f.radius[i]
@@ -271,94 +376,60 @@ def make_kernels(cfg: Config, f: Fields):
             if ti.static(use_gravity):
                 force = mi * ti.Vector([gx, gy], dt=real)
             moment = ti.cast(0.0, real)
-            # this particle's contact history, copied so the slots can be rewritten in place
-            n_old = f.c_count[i]
-            old_j = ti.Vector([-2] * S, dt=ti.i32)
-            old_en = ti.Vector([0.0] * S, dt=real)
-            old_es = ti.Vector([0.0] * S, dt=real)
-            for k in ti.static(range(S)):
-                if k < n_old:
-                    old_j[k] = f.c_j[i, k]
-                    old_en[k] = f.c_en[i, k]
-                    if ti.static(cfg.friction):
-                        old_es[k] = f.c_es[i, k]
-            found = 0
-
-            cx, cy = cell_of(xi)
-            for q in range(9):  # the 3 x 3 cells around, row by row (a fixed order: deterministic)
-                qx = cx + q % 3 - 1
-                qy = cy + q // 3 - 1
-                if 0 <= qx < nx and 0 <= qy < ny:
-                    c = qy * nx + qx
-                    start = f.cell_start[c]
-                    for s in range(start, start + f.cell_count[c]):
-                        j = f.cell_particles[s]
-                        skip = j == i
-                        if ti.static(cfg.bonds):  # bonded members meet through their bonds only
-                            skip = skip or (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
-                        d = f.x[j] - xi
-                        dist2 = d.dot(d)
-                        rsum = Ri + f.radius[j]
-                        if not skip and dist2 < rsum * rsum:
-                            dist = ti.sqrt(dist2)
-                            nrm = d / dist
-                            tan = ti.Vector([-nrm[1], nrm[0]])
-                            du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
-                            e_n_old = 0.0
-                            e_s_old = 0.0
-                            for k in range(n_old):
-                                if old_j[k] == j:
-                                    e_n_old = old_en[k]
-                                    e_s_old = old_es[k]
-                            E_star = 1.0 / (ci + f.compliance[j])
-                            R_star = Ri * f.radius[j] / rsum
-                            f_n, f_s, e_n, e_s = contact_law(rsum - dist, du_n, du_s, v_n, v_s, e_n_old, e_s_old,
-                                                             E_star, R_star, damping_mass(mi, f.mass[j]),
-                                                             pair_ratio(i, j))
-                            force += -f_n * nrm - f_s * tan
-                            moment += -Ri * f_s
-                            if found < S:
-                                f.c_j[i, found] = j
-                                f.c_en[i, found] = e_n
-                                f.c_fn[i, found] = f_n
-                                if ti.static(cfg.friction):
-                                    f.c_es[i, found] = e_s
-                                    f.c_fs[i, found] = f_s
-                            found += 1
-
-            # walls: a partner of infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
-            for w in range(cfg.n_walls):
-                if f.w_on[w] != 0:
-                    wn = f.w_normal[w]
-                    overlap = Ri - (xi - f.w_point[w]).dot(wn)
-                    if overlap > 0:
-                        nrm = -wn
-                        tan = ti.Vector([-nrm[1], nrm[0]])
-                        du_n, du_s, v_n, v_s = relative_motion(i, -1 - w, nrm, tan, dt)
-                        e_n_old = 0.0
-                        e_s_old = 0.0
-                        for k in range(n_old):
-                            if old_j[k] == -1 - w:
-                                e_n_old = old_en[k]
-                                e_s_old = old_es[k]
-                        ratio = ti.cast(cfg.shear_ratio, real)
+            for k in range(f.nb_count[i]):
+                j = f.nb_j[i, k]
+                overlap = 0.0
+                nrm = ti.Vector([0.0, 0.0], dt=real)
+                E_star = 0.0
+                R_star = 0.0
+                m_d = 0.0
+                ratio = ti.cast(cfg.shear_ratio, real)
+                if j >= 0:
+                    d = f.x[j] - xi
+                    rsum = Ri + f.radius[j]
+                    dist2 = d.dot(d)
+                    if dist2 < rsum * rsum:
+                        dist = ti.sqrt(dist2)
+                        overlap = rsum - dist
+                        nrm = d / dist
+                        E_star = 1.0 / (ci + f.compliance[j])
+                        R_star = Ri * f.radius[j] / rsum
+                        m_d = damping_mass(mi, f.mass[j])
+                        if ti.static(cfg.shear_ratio < 0):
+                            ratio = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
+                else:  # a wall: infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
+                    w = -1 - j
+                    if f.w_on[w] != 0:
+                        overlap = Ri - (xi - f.w_point[w]).dot(f.w_normal[w])
+                        nrm = -f.w_normal[w]
+                        E_star = 1.0 / ci
+                        R_star = Ri
+                        m_d = mi
                         if ti.static(cfg.shear_ratio < 0):
                             ratio = f.shear_ratio[i]
-                        f_n, f_s, e_n, e_s = contact_law(overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, 1.0 / ci,
-                                                         Ri, mi, ratio)
-                        force += -f_n * nrm - f_s * tan
-                        moment += -Ri * f_s
-                        if found < S:
-                            f.c_j[i, found] = -1 - w
-                            f.c_en[i, found] = e_n
-                            f.c_fn[i, found] = f_n
-                            if ti.static(cfg.friction):
-                                f.c_es[i, found] = e_s
-                                f.c_fs[i, found] = f_s
-                        found += 1
-            f.c_count[i] = ti.min(found, S)
-            if found > S:
-                ti.atomic_max(f.overflow[0], found)
+                if overlap > 0:
+                    tan = ti.Vector([-nrm[1], nrm[0]])
+                    du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
+                    e_s_old = 0.0
+                    if ti.static(cfg.friction):
+                        e_s_old = f.c_es[i, k]
+                    f_n, f_s, e_n, e_s = contact_law(overlap, du_n, du_s, v_n, v_s, f.c_en[i, k], e_s_old, E_star,
+                                                     R_star, m_d, ratio)
+                    force += -f_n * nrm - f_s * tan
+                    moment += -Ri * f_s
+                    f.c_touch[i, k] = 1
+                    f.c_en[i, k] = e_n
+                    f.c_fn[i, k] = f_n
+                    if ti.static(cfg.friction):
+                        f.c_es[i, k] = e_s
+                        f.c_fs[i, k] = f_s
+                elif f.c_touch[i, k] != 0:  # the contact opened: it forgets its history
+                    f.c_touch[i, k] = 0
+                    f.c_en[i, k] = 0.0
+                    f.c_fn[i, k] = 0.0
+                    if ti.static(cfg.friction):
+                        f.c_es[i, k] = 0.0
+                        f.c_fs[i, k] = 0.0
 
             # bonds: tension allowed, shear not capped, a rotational spring closes the gear mode
             if ti.static(cfg.bonds):
@@ -392,7 +463,7 @@ def make_kernels(cfg: Config, f: Fields):
                     force += -f_n * nrm - f_s * tan
                     moment += -Ri * f_s - m_b
 
-            # integrate: semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet
+            # integrate: semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet (see dashpot_velocity)
             a = force * f.inv_mass[i]
             alpha = moment * f.inv_inertia[i]
             if ti.static(not cfg.rotation):
@@ -402,31 +473,38 @@ def make_kernels(cfg: Config, f: Fields):
             if ti.static(verlet):
                 f.acc[i] = a
                 f.alpha[i] = alpha
+            x_next = xi + v_next * dt
             f.v_new[i] = v_next
             f.omega_new[i] = w_next
-            f.x_new[i] = xi + v_next * dt
+            f.x_new[i] = x_next
             f.phi_new[i] = f.phi[i] + w_next * dt
+            moved = x_next - f.x_ref[i]
+            ti.atomic_max(f.max_disp2[0], moved.dot(moved))  # a max: the same in any order
 
     @ti.func
     def commit():
-        ti.loop_config(serialize=True)
+        ti.loop_config(serialize=True)  # a serial copy beats a parallel dispatch (DESIGN.md)
         for i in range(n):
             f.x[i] = f.x_new[i]
             f.v[i] = f.v_new[i]
             f.omega[i] = f.omega_new[i]
             f.phi[i] = f.phi_new[i]
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            f.rebuild[0] = 1 if f.max_disp2[0] > 0.25 * skin * skin else 0
+            f.max_disp2[0] = 0.0
 
     @ti.kernel
     def run_serial(steps: ti.i32, dt: real):
         ti.loop_config(serialize=True)
         for _ in range(steps):
-            grid_build()
+            rebuild_grid()
             forces_and_integrate(dt)
             commit()
 
     @ti.kernel
     def run_parallel(dt: real):
-        grid_build()
+        rebuild_grid()
         forces_and_integrate(dt)
         commit()
 

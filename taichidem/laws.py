@@ -7,6 +7,8 @@ values fixed when a Simulation is built: `ti.static` compiles away the branches 
 Sign conventions: the normal n points from i to j, the tangent is t = (-n_y, n_x); an approach
 (compression) is positive; the force on i is -f_n n - f_s t, on j +f_n n + f_s t.
 """
+import functools
+
 import taichi as ti
 
 
@@ -73,14 +75,50 @@ def coulomb(e_s, d_s, mu, f_n):
     return ti.Vector([f_s, e_s])
 
 
-def restitution_beta(normal: str, e: float) -> float:
-    """The dashpot factor beta in eta = beta sqrt(m* K) that gives a coefficient of restitution e.
-    linear spring: beta = 2 zeta, zeta = -ln e / sqrt(pi^2 + ln^2 e);
-    Hertzian (K the secant stiffness of the force law): beta = sqrt(5) (-ln e) / sqrt(pi^2 + ln^2 e)
-    (Antypov and Elliott 2011; the same as LIGGGHTS' 2 sqrt(5/6) beta sqrt(S_n m*))."""
-    import math
+def _rebound(beta: float, hertzian: bool, dt: float = 2e-3) -> float:
+    """Coefficient of restitution of a head-on impact, dimensionless (m = k = approach speed = 1):
+    x'' = -x^p - beta x^q x' with the tension cut-off (the force never pulls), p, q = 1, 0 (linear)
+    or 3/2, 1/4 (Hertzian dashpot). RK4; the impact ends when the force reaches zero or x < 0."""
+    p, q = (1.5, 0.25) if hertzian else (1.0, 0.0)
 
+    def acc(x, v):
+        xp = max(x, 0.0)
+        return min(-(xp**p) - beta * xp**q * v, 0.0)
+
+    x, v = 0.0, 1.0
+    for _ in range(100000):
+        k1x, k1v = v, acc(x, v)
+        k2x, k2v = v + 0.5 * dt * k1v, acc(x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
+        k3x, k3v = v + 0.5 * dt * k2v, acc(x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
+        k4x, k4v = v + dt * k3v, acc(x + dt * k3x, v + dt * k3v)
+        x += dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        v += dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        if x <= 0.0 or (v < 0.0 and acc(x, v) == 0.0):
+            return -v
+    return -v
+
+
+@functools.lru_cache(maxsize=None)
+def restitution_beta(normal: str, e: float) -> float:
+    """The dashpot factor beta in eta = beta sqrt(m* K) that gives a coefficient of restitution e
+    in a head-on impact, K the secant stiffness of the force law (linear: k; Hertzian: k_H delta^1/2,
+    so eta = beta sqrt(m* k_H) delta^1/4, the Tsuji / Antypov-Elliott dashpot; its e does not
+    depend on the impact speed).
+
+    The closed forms (linear: beta = 2 zeta, zeta = -ln e / sqrt(pi^2 + ln^2 e); Hertzian:
+    beta = sqrt(5) (-ln e) / sqrt(pi^2 + ln^2 e)) assume the dashpot may pull at the end of the
+    impact. With the tension cut-off the impact ends earlier and rebounds faster (at e = 0.3,
+    linear: 0.40 instead of 0.30), so beta is found by bisection on the impact with the cut-off."""
     if e >= 1.0:
         return 0.0
-    z = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
-    return 2.0 * z if normal == "linear" else math.sqrt(5.0) * z
+    hertzian = normal != "linear"
+    lo, hi = 0.0, 1.0
+    while _rebound(hi, hertzian) > e:
+        hi *= 2.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if _rebound(mid, hertzian) > e:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

@@ -28,7 +28,8 @@ _runtime = {"key": None}
 # Below this many particles one kernel launch runs many steps with serial loops, which beats a
 # parallel dispatch per step (benchmarks/NOTES.md); above it each step is one parallel launch.
 SERIAL_BELOW = 4000
-CHUNK_STEPS = 200  # steps between overflow checks (and snapshots to redo from)
+CHUNK_STEPS = 500  # steps between overflow checks (and device-side snapshots to redo from)
+SKIN = 0.25  # Verlet-list skin, as a fraction of the smallest radius
 
 
 def init_taichi(arch: str = "cpu", precision: str = "f32"):
@@ -45,7 +46,7 @@ def init_taichi(arch: str = "cpu", precision: str = "f32"):
 
 
 class Simulation:
-    def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 8):
+    def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12):
         self.scene = scene
         self.arch = arch
         self.precision = precision or scene.simulation.precision
@@ -59,7 +60,8 @@ class Simulation:
         fx, c = scene.effects, scene.contact
         n = b.n
         rmax = float(b.radius.max())
-        cell = 2.0 * rmax * 1.0001  # the largest contact distance; neighbours are in the 9 cells around
+        skin = SKIN * float(b.radius.min())
+        cell = (2.0 * rmax + skin) * 1.0001  # the largest list distance: neighbours are in the 9 cells around
         (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
         grid_shape = (max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell)))
         use_bonds = fx.bonds and len(b.bonds) > 0
@@ -69,7 +71,7 @@ class Simulation:
         contact_ratio = c.shear_ratio if c.shear_ratio is not None else -1.0
         self.config = Config(
             n=n, slots=slots, bond_slots=bond_slots, n_walls=len(b.wall_names), grid_origin=(x0, y0),
-            cell_size=cell, grid_shape=grid_shape, real=self.precision, normal=c.normal, damping=damping,
+            cell_size=cell, grid_shape=grid_shape, skin=skin, real=self.precision, normal=c.normal, damping=damping,
             reduced_mass=c.damping_mass == "reduced", beta=restitution_beta(c.normal, c.restitution),
             mu=c.friction, k_linear=float(c.stiffness or 0.0), shear_ratio=contact_ratio,
             gravity=tuple(scene.simulation.gravity) if fx.gravity else (0.0, 0.0), friction=fx.friction and
@@ -111,6 +113,7 @@ class Simulation:
                 for p, q in ((i, j), (j, i)):
                     bj[p, cnt[p]] = q; bl[p, cnt[p]] = L; cnt[p] += 1
             self._put("b_j", bj); self._put("b_length", bl); self._put("b_count", cnt)
+        self._put("rebuild", np.ones(1, dtype=np.int32))
 
     # ---------------------------------------------------------------- stepping
     def step(self, n: int = 1, dt: float | None = None):
@@ -121,12 +124,13 @@ class Simulation:
         done = 0
         while done < n:
             k = min(CHUNK_STEPS, n - done)
-            snap = self.fields.to_numpy()
+            self.fields.backup()
             self._launch(k, dt)
             need = int(self.fields.overflow.to_numpy()[0])
             if need > self.config.slots:
-                self._regrow(max(2 * self.config.slots, need + 2), snap)
-                continue  # redo this chunk with room for every contact
+                self.fields.restore()
+                self._regrow(max(2 * self.config.slots, need + 2))
+                continue  # redo this chunk with room for every neighbour
             done += k
             self.steps += k
             self.time += k * dt
@@ -140,12 +144,14 @@ class Simulation:
             for _ in range(k):
                 self.kernels.run_parallel(dt)
 
-    def _regrow(self, slots: int, snap: dict):
+    def _regrow(self, slots: int):
         import dataclasses
 
+        snap = self.fields.to_numpy()
         self.fields.destroy()
         self._allocate(dataclasses.replace(self.config, slots=slots))
         snap["overflow"] = np.zeros(1, dtype=np.int32)
+        snap["rebuild"] = np.ones(1, dtype=np.int32)
         self.fields.from_numpy(snap)
         self.regrows += 1
 
@@ -182,11 +188,9 @@ class Simulation:
         f, cfg = self.fields, self.config
         x = f.x.to_numpy().astype(np.float64)
         R = self.bodies.radius
-        cnt = f.c_count.to_numpy()
-        rows = np.repeat(np.arange(cfg.n), cnt)
-        cols = np.concatenate([np.arange(c) for c in cnt]) if cfg.n else np.zeros(0, int)
-        cols = cols.astype(np.int64)
-        j = f.c_j.to_numpy()[rows, cols]
+        live = np.arange(cfg.slots)[None, :] < f.nb_count.to_numpy()[:, None]
+        rows, cols = np.nonzero((f.c_touch.to_numpy() != 0) & live)
+        j = f.nb_j.to_numpy()[rows, cols]
         fn = f.c_fn.to_numpy()[rows, cols].astype(np.float64)
         fs = f.c_fs.to_numpy()[rows, cols].astype(np.float64) if cfg.friction else np.zeros_like(fn)
         keep = (j > rows) | (j < 0)

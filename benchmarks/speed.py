@@ -1,0 +1,75 @@
+"""Particle-steps per second of the pour and the collapse, at several N (paper material, f32).
+
+    python benchmarks/speed.py [--sizes 1000 4000 16000] [--arch cpu] [--precision f32]
+
+For each N: a square column of N spheres (R = 2 mm, Table 4.1) on a near-touching lattice in a box
+as wide as it is tall. "pour": the first steps from the lattice (falling, first contacts) at the
+fill's dt ("auto"); then the column settles (not timed); "collapse": steps right after the side
+walls go, at the paper's dt = 2e-6 s. Compile time is excluded (a warm-up step runs first).
+"""
+import argparse
+import math
+import platform
+import time
+
+import numpy as np
+
+import taichidem as td
+from taichidem import builder
+
+PAPER = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}
+
+
+def column_scene(n: int, precision: str, R: float = 0.002, spacing: float = 1.02) -> dict:
+    cols = math.ceil(math.sqrt(n))
+    width = cols * 2 * R * spacing * 1.0001
+    height = math.ceil(n / cols) * 2 * R * spacing * 1.0001
+    return {
+        "name": f"bench_{n}",
+        "simulation": {"dt": 2e-6, "precision": precision, "seed": 1},
+        "domain": {"min": [-1.5 * width, -0.01], "max": [2.5 * width, height * 1.2]},
+        "contact": {"normal": "paper", "damping": "critical", "friction": 0.05},
+        "materials": [PAPER],
+        "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]},
+                  {"name": "left", "point": [0, 0], "normal": [1, 0]},
+                  {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
+        "generators": [{"kind": "spheres", "count": n, "radius": R, "material": "soil",
+                        "region": [[0, 0], [width, height]], "spacing": spacing, "jitter": 0.3}],
+    }
+
+
+def timed(sim, steps, dt):
+    t = time.perf_counter()
+    sim.step(steps, dt=dt)
+    return sim.config.n * steps / (time.perf_counter() - t)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 4000, 16000])
+    ap.add_argument("--arch", default="cpu")
+    ap.add_argument("--precision", default="f32")
+    ap.add_argument("--steps", type=int, default=2000)
+    args = ap.parse_args()
+    print(f"taichidem {td.__version__}, taichi {__import__('taichi').__version__}, {platform.processor() or platform.machine()},"
+          f" arch={args.arch}, {args.precision}")
+    print(f"{'N':>7} {'mode':>8} {'pour ps/s':>11} {'collapse ps/s':>14} {'contacts/particle':>18}")
+    for n in args.sizes:
+        scene = td.Scene.from_dict(column_scene(n, args.precision))
+        sim = td.Simulation(scene, arch=args.arch)
+        dt_fill = builder.resolve_dt(scene, sim.bodies, "auto")
+        sim.step(1, dt=dt_fill)  # compile
+        pour = timed(sim, args.steps, dt_fill)
+        for _ in range(400):  # settle (untimed): at most 0.4 s x (1000 x dt_fill)
+            sim.step(1000, dt=dt_fill)
+            if np.linalg.norm(sim.state()["v"], axis=1).max() < 0.02:
+                break
+        sim.remove_walls(["left", "right"])
+        collapse = timed(sim, args.steps, 2e-6)
+        z = 2 * len(sim.contacts()["i"]) / n
+        mode = "serial" if sim.config.serial else "parallel"
+        print(f"{n:>7} {mode:>8} {pour:>11.3e} {collapse:>14.3e} {z:>18.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

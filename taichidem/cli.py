@@ -1,0 +1,108 @@
+"""Command line: `taichidem run SCENE`, `taichidem check SCENE` (also `python -m taichidem`).
+
+Bad input never gives a traceback: a one-line error naming the file, the key and the fix, exit 2.
+Every check runs before the output folder is touched, so a refused run overwrites nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import builder
+from .scene import Scene, SceneError, load_scene
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's usage errors: one line, exit 2
+        print(f"taichidem: error: {message}; fix: see 'taichidem {self.prog.split()[-1]} --help'",
+              file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def _parser():
+    p = _Parser(prog="taichidem", description="2D DEM on Taichi: granular pour and collapse")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in ("run", "check"):
+        s = sub.add_parser(name, help=("run a scene's protocol" if name == "run" else
+                                       "validate a scene and print its time-step estimates"))
+        s.add_argument("scene", help="a scene .toml file")
+        s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                       help="override a scene value (TOML syntax), e.g. --set simulation.dt=1e-5")
+        s.add_argument("--precision", choices=["f32", "f64"], help="override [simulation] precision")
+        s.add_argument("--force", action="store_true", help="accept a dt above the critical estimate")
+        if name == "run":
+            s.add_argument("--out", help="output folder (default outputs/<scene name>)")
+            s.add_argument("--arch", default="cpu", choices=["cpu", "gpu", "cuda", "vulkan"])
+            s.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _prepare(args) -> tuple[Scene, builder.Bodies, list]:
+    """Load, override, build and check dt; raises SceneError."""
+    scene = load_scene(args.scene)
+    overrides = list(args.set)
+    if args.precision:
+        overrides.append(f"simulation.precision=\"{args.precision}\"")
+    if overrides:
+        scene = scene.with_overrides(overrides)
+    bodies = builder.build(scene)
+    critical = builder.critical_dt(scene, bodies)
+    plan = []
+    phases = scene.phases or (None,)
+    for k, ph in enumerate(phases):
+        dt = builder.resolve_dt(scene, bodies, ph.dt if ph else None)
+        key = f"phases[{k}].dt" if ph and ph.dt is not None else "[simulation].dt"
+        if dt > critical and not args.force:
+            raise SceneError(scene.source, key, f"{dt:.3g} s is above the critical estimate {critical:.3g} s",
+                             "lower it, use \"auto\", or pass --force to run anyway")
+        duration = ph.duration if ph else scene.simulation.duration
+        plan.append((ph.name if ph else "run", dt, duration, round(duration / dt)))
+    return scene, bodies, plan
+
+
+def cmd_check(args) -> int:
+    scene, b, plan = _prepare(args)
+    dt_r, dt_o = builder.rayleigh_dt(scene, b), builder.oscillator_dt(scene, b)
+    print(f"scene      {scene.name} ({scene.source})")
+    print(f"particles  {b.n}  clusters {len(set(b.cluster[b.cluster >= 0].tolist()))}  bonds {len(b.bonds)}"
+          f"  walls {len(b.wall_names)}")
+    print(f"dt estimates: Rayleigh {dt_r:.4g} s, oscillator {dt_o:.4g} s")
+    for name, dt, duration, steps in plan:
+        print(f"phase {name!r}: dt {dt:.4g} s = {dt / dt_r:.4f} of Rayleigh, {dt / dt_o:.4f} of oscillator; "
+              f"up to {duration:g} s = {steps} steps")
+    print(f"steps at most: {sum(p[3] for p in plan)}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    scene, _, _ = _prepare(args)
+    out = Path(args.out) if args.out else Path("outputs") / scene.name
+    from .simulation import Simulation
+
+    sim = Simulation(scene, arch=args.arch)
+    summary = sim.run(out, progress=not args.quiet)
+    keys = ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
+            "initial_height_m", "final_height_m", "runout_m", "coordination_number", "max_normal_force_N")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
+    print(f"outputs in {out}/")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return {"run": cmd_run, "check": cmd_check}[args.command](args)
+    except SceneError as e:
+        print(f"taichidem: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("taichidem: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,56 @@
+import math
+
+import numpy as np
+import pytest
+
+import taichidem as td
+
+# The paper's material (Table 4.1): a 2 mm sphere of 0.064 g.
+SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}
+R = 0.002
+
+
+@pytest.fixture(params=["f32", "f64"])
+def precision(request):
+    return request.param
+
+
+def rtol(precision):
+    """Relative tolerance for a hand computation of one force in this precision."""
+    return 2e-5 if precision == "f32" else 1e-11
+
+
+def scene(particles, precision="f64", walls=(), gravity=(0.0, 0.0), dt=1e-6, contact=None, effects=None,
+          bonds=None, domain=((-0.05, -0.05), (0.05, 0.05)), integrator="euler", **sim):
+    d = {
+        "simulation": {"dt": dt, "precision": precision, "gravity": list(gravity), "integrator": integrator, **sim},
+        "domain": {"min": list(domain[0]), "max": list(domain[1])},
+        "contact": {"normal": "paper", "damping": "critical", "friction": 0.5, **(contact or {})},
+        "materials": [SOIL],
+        "particles": [{"material": "soil", "radius": R, **p} for p in particles],
+    }
+    if walls:
+        d["walls"] = [dict(w) for w in walls]
+    if effects:
+        d["effects"] = effects
+    if bonds:
+        d["bonds"] = bonds
+    return td.Scene.from_dict(d)
+
+
+def mass(radius=R, density=SOIL["density"]):
+    return 4.0 / 3.0 * math.pi * radius**3 * density
+
+
+def e_star_pair():
+    """E* of two soil particles: 1 / (2 (1 - nu^2) / E)."""
+    return 1.0 / (2 * (1 - SOIL["poisson_ratio"] ** 2) / SOIL["young_modulus"])
+
+
+def mindlin(nu=SOIL["poisson_ratio"]):
+    return 2 * (1 - nu) / (2 - nu)
+
+
+@pytest.fixture
+def np_rng():
+    return np.random.default_rng(7)
