@@ -20,6 +20,7 @@ One step:
   3. commit: x <- x_new, and the rebuild test.
 """
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import taichi as ti
@@ -53,6 +54,7 @@ class Config:
     bond_shear_ratio: float = 0.0
     bond_rot_ratio: float = 0.0
     serial: bool = True  # run k steps per launch, all loops serial (small N)
+    uniform: tuple = ()  # (name, value) pairs of the pair constants when all particles are alike
 
     @property
     def bonds(self) -> bool:
@@ -65,7 +67,7 @@ class Config:
 
 # State that a step changes (and a snapshot saves); everything else is fixed model data.
 STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", "c_touch", "c_en", "c_fn",
-         "c_es", "c_fs", "b_es", "b_em", "b_fn", "b_fs", "rebuild")
+         "c_es", "c_fs", "b_es", "b_em", "b_fn", "b_fs", "rebuild", "moved_far")
 
 
 class Fields:
@@ -122,11 +124,11 @@ class Fields:
         add("w_point", real, (W,), vec=True)
         add("w_normal", real, (W,), vec=True)
         add("w_on", ti.i32, (W,))
-        # flags: rebuild the list next step; largest list length seen (> slots: overflow);
-        # squared largest displacement since the last rebuild
+        # flags: rebuild the lists next step; some particle moved over skin/2 since the last
+        # rebuild; the longest list seen (> slots: overflow)
         add("rebuild", ti.i32, (1,))
+        add("moved_far", ti.i32, (1,))
         add("overflow", ti.i32, (1,))
-        add("max_disp2", real, (1,))
         self._tree = fb.finalize()
         self.state_names = [nm for nm in STATE if nm in self.names]
         self._make_backup()
@@ -190,6 +192,9 @@ def make_kernels(cfg: Config, f: Fields):
     # Under "restitution", beta is calibrated on the secant stiffness of the force law, which is
     # 2/3 of K_n for both Hertzian models (paper: 2/3 Hertz force; hertz: K_n is the tangent).
     k_damp_factor = 2.0 / 3.0 if (damp == "restitution" and cfg.normal != "linear") else 1.0
+    uniform = bool(cfg.uniform)  # all particles alike: the pair constants compile in
+    U = SimpleNamespace(**(dict(cfg.uniform) if uniform else {
+        k: 0.0 for k in ("rsum", "E_star", "R_star", "m_d", "ratio", "E_wall", "R", "m", "ratio_wall")}))
 
     @ti.func
     def cell_of(p):
@@ -226,15 +231,19 @@ def make_kernels(cfg: Config, f: Fields):
         return w
 
     @ti.func
-    def contact_law(overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, E_star, R_star, m_d, ratio):
+    def contact_law(overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, E_star, R_star, m_d, ratio, sqrt_ratio):
         """Normal and shear force of an ordinary contact (eqs 2.10-2.21).
         du_n, du_s: relative displacement increments over the step (eqs 2.10-2.11, approach
-        positive); v_n, v_s: the relative velocities the dashpots see. Returns (f_n, f_s, e_n, e_s)."""
-        K_n = laws.normal_stiffness(cfg.normal, cfg.k_linear, E_star, R_star, overlap)
-        e_n = laws.elastic_normal(cfg.normal, e_n_old, K_n, du_n, E_star, R_star, overlap)
+        positive); v_n, v_s: the relative velocities the dashpots see; ratio = K_s / K_n.
+        Returns (f_n, f_s, e_n, e_s)."""
+        a = laws.contact_radius(R_star, overlap)
+        K_n = laws.normal_stiffness(cfg.normal, cfg.k_linear, E_star, a)
+        e_n = laws.elastic_normal(cfg.normal, e_n_old, K_n, du_n, E_star, a, overlap)
         f_n = e_n
+        eta_n = 0.0
         if ti.static(damp != "none"):
-            f_n = e_n + laws.dashpot_coefficient(damp, cfg.beta, m_d, k_damp_factor * K_n) * v_n
+            eta_n = laws.dashpot_coefficient(damp, cfg.beta, m_d, k_damp_factor * K_n)
+            f_n = e_n + eta_n * v_n
         f_n = ti.max(f_n, 0.0)  # tension cut-off
         f_s = 0.0
         e_s = 0.0
@@ -243,7 +252,7 @@ def make_kernels(cfg: Config, f: Fields):
             e_s = e_s_old + K_s * du_s
             d_s = 0.0
             if ti.static(damp != "none"):
-                d_s = laws.dashpot_coefficient(damp, cfg.beta, m_d, k_damp_factor * K_s) * v_s
+                d_s = sqrt_ratio * eta_n * v_s  # eta ~ sqrt(K): eta_s = sqrt(K_s / K_n) eta_n
             fe = laws.coulomb(e_s, d_s, cfg.mu, f_n)
             f_s = fe[0]
             e_s = fe[1]
@@ -364,6 +373,7 @@ def make_kernels(cfg: Config, f: Fields):
 
     @ti.func
     def forces_and_integrate(dt):
+        ti.loop_config(block_dim=1024)
         for i in range(n):
             if f.rebuild[0] != 0:
                 rebuild_row(i)
@@ -387,34 +397,45 @@ def make_kernels(cfg: Config, f: Fields):
                 if j >= 0:
                     d = f.x[j] - xi
                     rsum = Ri + f.radius[j]
+                    if ti.static(uniform):
+                        rsum = U.rsum
                     dist2 = d.dot(d)
                     if dist2 < rsum * rsum:
                         dist = ti.sqrt(dist2)
                         overlap = rsum - dist
-                        nrm = d / dist
-                        E_star = 1.0 / (ci + f.compliance[j])
-                        R_star = Ri * f.radius[j] / rsum
-                        m_d = damping_mass(mi, f.mass[j])
-                        if ti.static(cfg.shear_ratio < 0):
-                            ratio = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
+                        nrm = d * (1.0 / dist)
+                        if ti.static(uniform):  # one material, one radius: the pair's constants compile in
+                            E_star, R_star, m_d, ratio = U.E_star, U.R_star, U.m_d, U.ratio
+                        else:
+                            E_star = 1.0 / (ci + f.compliance[j])
+                            R_star = Ri * f.radius[j] / rsum
+                            m_d = damping_mass(mi, f.mass[j])
+                            if ti.static(cfg.shear_ratio < 0):
+                                ratio = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
                 else:  # a wall: infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
                     w = -1 - j
                     if f.w_on[w] != 0:
                         overlap = Ri - (xi - f.w_point[w]).dot(f.w_normal[w])
                         nrm = -f.w_normal[w]
-                        E_star = 1.0 / ci
-                        R_star = Ri
-                        m_d = mi
-                        if ti.static(cfg.shear_ratio < 0):
-                            ratio = f.shear_ratio[i]
+                        if ti.static(uniform):
+                            E_star, R_star, m_d, ratio = U.E_wall, U.R, U.m, U.ratio_wall
+                        else:
+                            E_star = 1.0 / ci
+                            R_star = Ri
+                            m_d = mi
+                            if ti.static(cfg.shear_ratio < 0):
+                                ratio = f.shear_ratio[i]
                 if overlap > 0:
                     tan = ti.Vector([-nrm[1], nrm[0]])
                     du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
                     e_s_old = 0.0
                     if ti.static(cfg.friction):
                         e_s_old = f.c_es[i, k]
+                    sqrt_ratio = ti.sqrt(ratio)
+                    if ti.static(uniform):
+                        sqrt_ratio = ti.sqrt(U.ratio) if j >= 0 else ti.sqrt(U.ratio_wall)
                     f_n, f_s, e_n, e_s = contact_law(overlap, du_n, du_s, v_n, v_s, f.c_en[i, k], e_s_old, E_star,
-                                                     R_star, m_d, ratio)
+                                                     R_star, m_d, ratio, sqrt_ratio)
                     force += -f_n * nrm - f_s * tan
                     moment += -Ri * f_s
                     f.c_touch[i, k] = 1
@@ -479,7 +500,8 @@ def make_kernels(cfg: Config, f: Fields):
             f.x_new[i] = x_next
             f.phi_new[i] = f.phi[i] + w_next * dt
             moved = x_next - f.x_ref[i]
-            ti.atomic_max(f.max_disp2[0], moved.dot(moved))  # a max: the same in any order
+            if moved.dot(moved) > 0.25 * skin * skin:  # moved over skin/2: rebuild next step
+                f.moved_far[0] = 1  # every writer writes 1: no atomic (a shared atomic costs 15 %)
 
     @ti.func
     def commit():
@@ -491,8 +513,8 @@ def make_kernels(cfg: Config, f: Fields):
             f.phi[i] = f.phi_new[i]
         ti.loop_config(serialize=True)
         for _ in range(1):
-            f.rebuild[0] = 1 if f.max_disp2[0] > 0.25 * skin * skin else 0
-            f.max_disp2[0] = 0.0
+            f.rebuild[0] = f.moved_far[0]
+            f.moved_far[0] = 0
 
     @ti.kernel
     def run_serial(steps: ti.i32, dt: real):

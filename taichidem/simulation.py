@@ -45,6 +45,18 @@ def init_taichi(arch: str = "cpu", precision: str = "f32"):
     _runtime["key"] = key
 
 
+def _uniform_constants(b, contact) -> tuple:
+    """Pair constants (E*, R*, dashpot mass, K_s/K_n; particle pairs and walls) when every particle
+    has the same radius, mass and material, as in the paper's scenes; else ()."""
+    if b.n == 0 or any(np.ptp(a) != 0 for a in (b.radius, b.mass, b.compliance, b.shear_ratio)):
+        return ()
+    R, m, comp, sr = float(b.radius[0]), float(b.mass[0]), float(b.compliance[0]), float(b.shear_ratio[0])
+    ratio = contact.shear_ratio if contact.shear_ratio is not None else sr
+    m_d = m / 2 if contact.damping_mass == "reduced" else m  # the pair's (see kernels.damping_mass)
+    return (("rsum", 2 * R), ("E_star", 1 / (2 * comp)), ("R_star", R / 2), ("m_d", m_d), ("ratio", ratio),
+            ("E_wall", 1 / comp), ("R", R), ("m", m), ("ratio_wall", ratio))
+
+
 class Simulation:
     def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12):
         self.scene = scene
@@ -78,7 +90,8 @@ class Simulation:
             c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator, bond_kn=kb,
             bond_shear_ratio=(scene.bonds.shear_ratio if scene.bonds.shear_ratio is not None else
                               (c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.mean()))),
-            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0, serial=n < SERIAL_BELOW)
+            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0, serial=n < SERIAL_BELOW,
+            uniform=_uniform_constants(b, c))
         self._allocate(self.config)
         self._upload_bodies()
 
