@@ -70,6 +70,11 @@ STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", 
          "c_es", "c_fs", "b_es", "b_em", "b_fn", "b_fs", "rebuild", "moved_far")
 
 
+# Fields that never travel to numpy: per-step scratch, and the cell grid (rebuilt from x).
+SCRATCH = ("x_new", "v_new", "omega_new", "phi_new", "cell_count", "cell_start", "particle_cell",
+           "cell_particles")
+
+
 class Fields:
     """All Taichi fields of one simulation in one SNode tree (freed together by `destroy`), and a
     device-side backup of the state (`backup`, `restore`) to redo a chunk from."""
@@ -79,14 +84,20 @@ class Fields:
         real, n, S, B, W = cfg.dtype, cfg.n, cfg.slots, cfg.bond_slots, max(cfg.n_walls, 1)
         ncell = cfg.grid_shape[0] * cfg.grid_shape[1]
         fb = ti.FieldsBuilder()
-        self.names = []
+        self.names = []  # the fields that travel to numpy (scratch and cell arrays do not)
+        self.layout = {}  # name -> (numpy dtype, shape)
+        self._transfer = {}  # (direction, names) -> kernel
 
         def add(name, dtype, shape, vec=False):
             for nm in (name, "bak_" + name) if name in STATE else (name,):
                 f = ti.Vector.field(2, dtype) if vec else ti.field(dtype)
                 fb.dense(ti.ij if len(shape) == 2 else ti.i, shape).place(f)
                 setattr(self, nm, f)
+            if name in SCRATCH:
+                return
             self.names.append(name)
+            np_dtype = np.int32 if dtype == ti.i32 else (np.float32 if dtype == ti.f32 else np.float64)
+            self.layout[name] = (np_dtype, tuple(shape) + ((2,) if vec else ()))
 
         # particles: state (changes) and model (fixed)
         for name in ("x", "v", "x_new", "v_new", "x_ref"):
@@ -141,20 +152,94 @@ class Fields:
     def destroy(self):
         self._tree.destroy()
 
+    def read(self, names) -> dict:
+        """Copy fields to numpy arrays in their own dtype and shape. One packed-transfer kernel
+        per set of names and leading size (compiled once; a per-field to_numpy compiles a kernel
+        per field, about 0.1 s each)."""
+        out = {}
+        for lead, group in self._groups(names).items():
+            packed = np.zeros((lead, sum(self._width(nm) for nm in group)), dtype=np.float64)
+            self._kernel("read", tuple(group), lead)(packed)
+            col = 0
+            for nm in group:
+                dtype, shape = self.layout[nm]
+                w = self._width(nm)
+                out[nm] = packed[:, col:col + w].reshape(shape).astype(dtype)
+                col += w
+        return out
+
+    def write(self, arrays: dict):
+        """Upload numpy arrays by name (unknown names are ignored); a (n, S_old) slot array goes
+        into the first S_old columns, the rest zero."""
+        arrays = {nm: a for nm, a in arrays.items() if nm in self.layout}
+        for lead, group in self._groups(arrays).items():
+            cols = []
+            for nm in group:
+                dtype, shape = self.layout[nm]
+                a = np.asarray(arrays[nm])
+                if a.shape != shape and a.ndim == 2 and len(shape) == 2 and shape[1] >= a.shape[1]:
+                    full = np.zeros(shape, dtype=a.dtype)
+                    full[:, : a.shape[1]] = a
+                    a = full
+                cols.append(a.reshape(lead, -1).astype(np.float64))
+            self._kernel("write", tuple(group), lead)(np.ascontiguousarray(np.concatenate(cols, axis=1)))
+
     def to_numpy(self) -> dict:
-        return {name: getattr(self, name).to_numpy() for name in self.names}
+        return self.read(self.names)
 
     def from_numpy(self, arrays: dict):
-        """Upload arrays by name; a (n, S_old) slot array goes into the first S_old columns."""
-        for name, a in arrays.items():
-            if name not in self.names:
-                continue
-            f = getattr(self, name)
-            if a.shape != f.shape and len(a.shape) == 2 and len(f.shape) == 2 and f.shape[1] >= a.shape[1]:
-                full = np.zeros(f.shape, dtype=a.dtype)
-                full[:, : a.shape[1]] = a
-                a = full
-            f.from_numpy(a)
+        self.write(arrays)
+
+    def _width(self, name) -> int:
+        return int(np.prod(self.layout[name][1][1:], dtype=np.int64))
+
+    def _groups(self, names) -> dict:
+        groups = {}
+        for nm in names:
+            groups.setdefault(self.layout[nm][1][0], []).append(nm)
+        return groups
+
+    def _kernel(self, direction, group, lead):
+        key = (direction, group)
+        if key not in self._transfer:
+            items, col = [], 0
+            for nm in group:
+                shape = self.layout[nm][1]
+                kind = "s" if len(shape) == 1 else ("v" if nm in ("x", "v", "x_ref", "acc", "w_point", "w_normal")
+                                                    else "m")
+                items.append((getattr(self, nm), col, kind, self._width(nm)))
+                col += self._width(nm)
+            self._transfer[key] = _transfer_kernel(items, lead, direction == "read")
+        return self._transfer[key]
+
+
+def _transfer_kernel(items, lead, to_numpy: bool):
+    """A kernel moving fields to (or from) one packed float64 array of shape (lead, columns);
+    float64 holds every f32 and i32 value exactly."""
+
+    @ti.kernel
+    def move(a: ti.types.ndarray(dtype=ti.f64, ndim=2)):
+        for i in range(lead):
+            for fld, c0, kind, w in ti.static(items):
+                if ti.static(kind == "s"):
+                    if ti.static(to_numpy):
+                        a[i, c0] = ti.cast(fld[i], ti.f64)
+                    else:
+                        fld[i] = ti.cast(a[i, c0], fld.dtype)
+                elif ti.static(kind == "v"):
+                    for k in ti.static(range(2)):
+                        if ti.static(to_numpy):
+                            a[i, c0 + k] = ti.cast(fld[i][k], ti.f64)
+                        else:
+                            fld[i][k] = ti.cast(a[i, c0 + k], fld.dtype)
+                else:
+                    for k in range(w):
+                        if ti.static(to_numpy):
+                            a[i, c0 + k] = ti.cast(fld[i, k], ti.f64)
+                        else:
+                            fld[i, k] = ti.cast(a[i, c0 + k], fld.dtype)
+
+    return move
 
 
 def _copier(pairs, n):

@@ -101,32 +101,21 @@ class Simulation:
         self.fields = Fields(cfg)
         self.kernels = make_kernels(cfg, self.fields)
 
-    def _put(self, name: str, a):
-        """Upload an array to a field, casting floats to the simulation's precision."""
-        a = np.asarray(a)
-        if a.dtype.kind == "f":
-            a = a.astype(np.float32 if self.precision == "f32" else np.float64)
-        getattr(self.fields, name).from_numpy(a)
-
     def _upload_bodies(self):
         b, cfg = self.bodies, self.config
-        for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia", "compliance", "shear_ratio",
-                     "cluster"):
-            self._put(name, getattr(b, name))
-        self._put("inv_mass", 1.0 / b.mass)
-        self._put("inv_inertia", 1.0 / b.inertia)
+        up = {name: getattr(b, name) for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia",
+                                                   "compliance", "shear_ratio", "cluster")}
+        up.update(inv_mass=1.0 / b.mass, inv_inertia=1.0 / b.inertia, rebuild=np.ones(1))
         if cfg.n_walls:
-            self._put("w_point", b.wall_point)
-            self._put("w_normal", b.wall_normal)
-            self._put("w_on", np.ones(cfg.n_walls, dtype=np.int32))
+            up.update(w_point=b.wall_point, w_normal=b.wall_normal, w_on=np.ones(cfg.n_walls))
         if cfg.bonds:
             n, B = cfg.n, cfg.bond_slots
             bj = -np.ones((n, B), dtype=np.int32); bl = np.zeros((n, B)); cnt = np.zeros(n, dtype=np.int32)
             for (i, j), L in zip(b.bonds, b.bond_length):
                 for p, q in ((i, j), (j, i)):
                     bj[p, cnt[p]] = q; bl[p, cnt[p]] = L; cnt[p] += 1
-            self._put("b_j", bj); self._put("b_length", bl); self._put("b_count", cnt)
-        self._put("rebuild", np.ones(1, dtype=np.int32))
+            up.update(b_j=bj, b_length=bl, b_count=cnt)
+        self.fields.write(up)
 
     # ---------------------------------------------------------------- stepping
     def step(self, n: int = 1, dt: float | None = None):
@@ -139,7 +128,7 @@ class Simulation:
             k = min(CHUNK_STEPS, n - done)
             self.fields.backup()
             self._launch(k, dt)
-            need = int(self.fields.overflow.to_numpy()[0])
+            need = int(self.fields.read(["overflow"])["overflow"][0])
             if need > self.config.slots:
                 self.fields.restore()
                 self._regrow(max(2 * self.config.slots, need + 2))
@@ -169,43 +158,44 @@ class Simulation:
         self.regrows += 1
 
     def remove_walls(self, names):
-        on = self.fields.w_on.to_numpy()
+        on = self.fields.read(["w_on"])["w_on"]
         for name in names:
             on[self.bodies.wall_names.index(name)] = 0
-        self.fields.w_on.from_numpy(on)
+        self.fields.write({"w_on": on})
 
     def walls_on(self) -> dict:
         if not self.config.n_walls:
             return {}
-        on = self.fields.w_on.to_numpy()
+        on = self.fields.read(["w_on"])["w_on"]
         return {name: bool(on[k]) for k, name in enumerate(self.bodies.wall_names)}
 
     # ---------------------------------------------------------------- observers' view (numpy)
     def state(self) -> dict:
         """Particle state as numpy float64/int arrays: x (N,2) m, v (N,2) m/s, omega (N,) rad/s,
         phi (N,) rad, radius, mass, cluster. For Verlet, v is the synchronous estimate."""
-        f = self.fields
-        v = f.v.to_numpy().astype(np.float64)
-        w = f.omega.to_numpy().astype(np.float64)
-        if self.config.integrator == "verlet":
-            v = v + 0.5 * self.dt * f.acc.to_numpy()
-            w = w + 0.5 * self.dt * f.alpha.to_numpy()
-        return {"x": f.x.to_numpy().astype(np.float64), "v": v, "omega": w,
-                "phi": f.phi.to_numpy().astype(np.float64), "radius": self.bodies.radius.copy(),
+        verlet = self.config.integrator == "verlet"
+        f = self._read(["x", "v", "omega", "phi"] + (["acc", "alpha"] if verlet else []))
+        v, w = f["v"], f["omega"]
+        if verlet:
+            v = v + 0.5 * self.dt * f["acc"]
+            w = w + 0.5 * self.dt * f["alpha"]
+        return {"x": f["x"], "v": v, "omega": w, "phi": f["phi"], "radius": self.bodies.radius.copy(),
                 "mass": self.bodies.mass.copy(), "cluster": self.bodies.cluster.copy()}
 
     def contacts(self) -> dict:
         """Every contact and bond once: i, j (a wall is j = -1 - wall_index), overlap (m),
         normal_force (N, compression positive; a bond's may be negative: tension), shear_force (N),
         bonded (bool)."""
-        f, cfg = self.fields, self.config
-        x = f.x.to_numpy().astype(np.float64)
+        cfg = self.config
+        f = self._read(["x", "nb_count", "nb_j", "c_touch", "c_fn"] + (["c_fs"] if cfg.friction else []) +
+                       (["b_count", "b_j", "b_fn", "b_fs", "b_length"] if cfg.bonds else []))
+        x = f["x"]
         R = self.bodies.radius
-        live = np.arange(cfg.slots)[None, :] < f.nb_count.to_numpy()[:, None]
-        rows, cols = np.nonzero((f.c_touch.to_numpy() != 0) & live)
-        j = f.nb_j.to_numpy()[rows, cols]
-        fn = f.c_fn.to_numpy()[rows, cols].astype(np.float64)
-        fs = f.c_fs.to_numpy()[rows, cols].astype(np.float64) if cfg.friction else np.zeros_like(fn)
+        live = np.arange(cfg.slots)[None, :] < f["nb_count"][:, None]
+        rows, cols = np.nonzero((f["c_touch"] != 0) & live)
+        j = f["nb_j"][rows, cols]
+        fn = f["c_fn"][rows, cols]
+        fs = f["c_fs"][rows, cols] if cfg.friction else np.zeros_like(fn)
         keep = (j > rows) | (j < 0)
         i, j, fn, fs = rows[keep], j[keep], fn[keep], fs[keep]
         overlap = np.empty(len(i))
@@ -216,21 +206,21 @@ class Simulation:
         overlap[~pp] = R[i[~pp]] - np.einsum("ij,ij->i", x[i[~pp]] - wp[w], wn[w]) if len(w) else 0.0
         bonded = np.zeros(len(i), dtype=bool)
         if cfg.bonds:
-            bc = f.b_count.to_numpy()
-            br = np.repeat(np.arange(cfg.n), bc)
-            bcol = np.concatenate([np.arange(c) for c in bc]).astype(np.int64)
-            bj = f.b_j.to_numpy()[br, bcol]
+            br, bcol = np.nonzero(np.arange(cfg.bond_slots)[None, :] < f["b_count"][:, None])
+            bj = f["b_j"][br, bcol]
             keep = bj > br
             br, bcol, bj = br[keep], bcol[keep], bj[keep]
-            bfn = f.b_fn.to_numpy()[br, bcol].astype(np.float64)
-            bfs = f.b_fs.to_numpy()[br, bcol].astype(np.float64)
-            blen = f.b_length.to_numpy()[br, bcol].astype(np.float64)
+            bfn, bfs, blen = f["b_fn"][br, bcol], f["b_fs"][br, bcol], f["b_length"][br, bcol]
             bov = blen - np.linalg.norm(x[bj] - x[br], axis=1)
             i = np.concatenate([i, br]); j = np.concatenate([j, bj]); fn = np.concatenate([fn, bfn])
             fs = np.concatenate([fs, bfs]); overlap = np.concatenate([overlap, bov])
             bonded = np.concatenate([bonded, np.ones(len(br), dtype=bool)])
         return {"i": i.astype(np.int64), "j": j.astype(np.int64), "overlap": overlap, "normal_force": fn,
                 "shear_force": fs, "bonded": bonded}
+
+    def _read(self, names) -> dict:
+        """Fields as float64 (ints stay ints) numpy arrays."""
+        return {k: (a.astype(np.float64) if a.dtype.kind == "f" else a) for k, a in self.fields.read(names).items()}
 
     def kinetic_energy(self) -> float:
         """Translational + rotational kinetic energy, J."""
