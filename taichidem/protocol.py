@@ -148,7 +148,8 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
         every_rest = max(1, round(scene.output.rest_check_interval / sim.dt))
         total = max(1, round(ph.duration / sim.dt))
         done = 0
-        record(ph.name)
+        if not history:
+            record(ph.name)
         while done < total:
             # step to the next history row or rest check, whichever comes first
             nxt = min(total, (done // every_hist + 1) * every_hist, (done // every_rest + 1) * every_rest)
@@ -165,6 +166,8 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
             if ph.until == "rest" and done % every_rest == 0:
                 if np.linalg.norm(sim.state()["v"], axis=1).max() < ph.rest_speed:
                     break
+        if history[-1][0] != sim.time:
+            record(ph.name)  # every phase's last row is its end state
         if bar is not None:
             bar.update(ph.duration - (sim.time - t_start))
         if k == init_at:

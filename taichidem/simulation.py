@@ -40,8 +40,10 @@ def init_taichi(arch: str = "cpu", precision: str = "f32"):
     if arch not in ARCHS:
         raise ValueError(f"arch {arch!r}: use one of {sorted(ARCHS)}")
     fp = ti.f32 if precision == "f32" else ti.f64
+    # fast_math off: IEEE arithmetic, so the serial and the parallel kernels (chosen by N) give
+    # bit-identical results; it costs about 5 % (benchmarks/NOTES.md)
     ti.init(arch=getattr(ti, ARCHS[arch]), default_fp=fp, default_ip=ti.i32, log_level=ti.WARN,
-            random_seed=0)
+            random_seed=0, fast_math=False)
     _runtime["key"] = key
 
 

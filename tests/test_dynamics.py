@@ -1,0 +1,231 @@
+"""Whole-step behaviour: free fall, rest on the floor, the grid against all pairs, momentum,
+a small pour, effects compiled away, checkpoints and determinism."""
+import math
+
+import numpy as np
+import pytest
+
+import taichidem as td
+
+from conftest import R, SOIL, mass, scene
+
+FLOOR = {"name": "floor", "point": [0.0, 0.0], "normal": [0.0, 1.0]}
+
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_free_fall_follows_the_discrete_solution(precision, integrator):
+    """No contacts: v_n = v0 - g n dt, y_n = y0 + v0 n dt - g dt^2 n (n + 1) / 2 (leapfrog)."""
+    dt, n, g, y0, v0 = 1e-4, 1000, 9.81, 0.0, 0.3
+    sc = scene([{"x": 0.0, "y": y0, "vy": v0}], precision=precision, dt=dt, gravity=(0.0, -g),
+               domain=((-1, -10), (1, 1)), integrator=integrator)
+    sim = td.Simulation(sc)
+    sim.step(n)
+    y = sim.state()["x"][0, 1]
+    exact = y0 + v0 * n * dt - g * dt**2 * n * (n + 1) / 2
+    tol = 2e-6 if precision == "f32" else 1e-12
+    assert y == pytest.approx(exact, abs=tol * max(1.0, abs(exact)))
+    assert sim.time == pytest.approx(n * dt)
+
+
+@pytest.mark.parametrize("model, factor", [("hertz", 1.0), ("paper", 1.5)])
+def test_particle_resting_on_the_floor_has_the_hertz_overlap(precision, model, factor):
+    """At rest, the elastic force carries the weight: 4/3 E* sqrt(R) delta^1.5 = m g (Hertz), with
+    E* = E / (1 - nu^2) against a rigid floor. The paper's incremental secant scheme integrates to
+    2/3 of Hertz, so its overlap is (3/2)^(2/3) times larger (PHYSICS.md)."""
+    g = 9.81
+    sc = scene([{"x": 0.0, "y": R}], precision=precision, dt=1e-5, gravity=(0.0, -g), walls=[FLOOR],
+               contact={"normal": model, "damping": "critical"})
+    sim = td.Simulation(sc)
+    sim.step(5000)
+    E = SOIL["young_modulus"] / (1 - SOIL["poisson_ratio"] ** 2)
+    hertz = (3 * mass() * g / (4 * E * math.sqrt(R))) ** (2 / 3)
+    overlap = R - sim.state()["x"][0, 1]
+    # f32 holds y = 2 mm to one ulp of 2.3e-10 m, and a particle stalls where v dt drops below
+    # half an ulp: allow 64 ulp of y (1.5e-8 m, under 1 % of this overlap)
+    tol = 64 * float(np.spacing(np.float32(R))) if precision == "f32" else 1e-6 * hertz
+    if model == "paper":  # e_n += K(delta) du sums K at each increment's end: the resting overlap
+        tol = max(tol, 0.01 * hertz)  # depends on the loading path and dt (here 0.3 % short)
+    assert overlap == pytest.approx(hertz * factor ** (2 / 3), abs=tol)
+    # at rest: in f32, to within the speed whose step v dt is below half an ulp of y
+    assert abs(sim.state()["v"][0, 1]) < (tol / 128 / 1e-5 * 1.01 if precision == "f32" else 1e-6)
+
+
+def all_pairs(x, r):
+    """The exact contact set, by brute force."""
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    i, j = np.nonzero((d < r[:, None] + r[None, :]) & (np.arange(len(r))[:, None] < np.arange(len(r))[None, :]))
+    return set(zip(i.tolist(), j.tolist()))
+
+
+def contact_set_after_one_step(precision, x, r, domain):
+    """Particles built at the origin, then moved to x (so some may sit outside the domain)."""
+    sc = td.Scene.from_dict({
+        "simulation": {"dt": 1e-9, "precision": precision, "gravity": [0.0, 0.0]},
+        "domain": {"min": [-domain, -domain], "max": [domain, domain]}, "materials": [SOIL],
+        "particles": [{"material": "soil", "x": 0.0, "y": 0.0, "radius": float(c)} for c in r]})
+    sim = td.Simulation(sc)
+    sim.fields.write({"x": x})
+    sim.step(1)
+    c = sim.contacts()
+    return set(zip(c["i"].tolist(), c["j"].tolist()))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_grid_finds_exactly_the_all_pairs_contacts(precision, seed):
+    """Random dense packings with radii from 0.5 to 2 mm: the neighbour lists find every
+    touching pair, and no other."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.0005, 0.002, 300)
+    x = rng.uniform(-0.03, 0.03, (300, 2))
+    found = contact_set_after_one_step(precision, x, r, domain=0.035)
+    assert found == all_pairs(x, r)
+    assert len(found) > 100
+
+
+def test_grid_is_exact_for_particles_outside_the_domain(precision):
+    """Particles beyond the grid are clamped to its edge cells: slower, still exact."""
+    rng = np.random.default_rng(3)
+    r = rng.uniform(0.001, 0.002, 200)
+    x = rng.uniform(-0.02, 0.02, (200, 2))
+    found = contact_set_after_one_step(precision, x, r, domain=0.005)
+    assert found == all_pairs(x, r)
+    assert len(found) > 20
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.4])
+def test_collision_conserves_momentum(precision, friction):
+    """An oblique collision of unequal, spinning particles: linear momentum is kept to rounding.
+    Angular momentum too without friction; with friction the paper's lever arm R_i (eqs 2.23-2.27,
+    not the distance to the contact point, R_i - delta/2) leaves a torque f_s delta per contact,
+    so there it is kept to the order of delta / R."""
+    parts = [{"x": 0.0, "y": 0.0, "vx": 0.3, "vy": 0.05, "omega": 20.0, "radius": 0.002},
+             {"x": 0.0034, "y": 0.0012, "vx": -0.2, "vy": 0.0, "omega": -5.0, "radius": 0.0012}]
+    sc = td.Scene.from_dict({
+        "simulation": {"dt": 1e-6, "precision": precision, "gravity": [0.0, 0.0]},
+        "domain": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
+        "contact": {"normal": "hertz", "damping": "critical", "friction": friction},
+        "materials": [SOIL], "particles": [{"material": "soil", **p} for p in parts]})
+    sim = td.Simulation(sc)
+
+    def momenta():
+        s = sim.state()
+        m, x, v = s["mass"], s["x"], s["v"]
+        p = (m[:, None] * v).sum(axis=0)
+        L = (m * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])).sum() + (sim.bodies.inertia * s["omega"]).sum()
+        return p, L
+
+    p0, L0 = momenta()
+    touched = False
+    for _ in range(40):
+        sim.step(50)
+        touched |= len(sim.contacts()["i"]) > 0
+    p1, L1 = momenta()
+    assert touched
+    tol = 1e-6 if precision == "f32" else 1e-13
+    assert np.abs(p1 - p0).max() < tol * mass() * 0.3
+    L_scale = mass() * 0.3 * R + sim.bodies.inertia[0] * 20.0
+    # f32: x x v carries the rounding of positions (1e-7 relative) over 2 000 steps
+    assert abs(L1 - L0) < ((2e-5 if precision == "f32" else 1e-12) if friction == 0 else 2e-3) * L_scale
+
+
+def pour_scene(precision="f32", kind="spheres", count=60, **extra):
+    return td.Scene.from_dict({
+        "name": "pour",
+        "simulation": {"dt": "auto", "precision": precision, "seed": 3},
+        "domain": {"min": [-0.05, -0.01], "max": [0.09, 0.2]},
+        "contact": {"normal": "paper", "damping": "critical", "friction": 0.3},
+        "materials": [SOIL],
+        "walls": [FLOOR, {"name": "left", "point": [0, 0], "normal": [1, 0]},
+                  {"name": "right", "point": [0.04, 0], "normal": [-1, 0]}],
+        "generators": [{"kind": kind, "count": count, "radius": R, "material": "soil",
+                        "region": [[0, 0], [0.04, 0.19]], "spacing": 1.1}],
+        "phases": [{"name": "fill", "until": "rest", "duration": 1.5, "rest_speed": 0.01},
+                   {"name": "collapse", "remove_walls": ["left", "right"], "until": "rest", "duration": 0.3,
+                    "rest_speed": 0.01}],
+        **extra})
+
+
+@pytest.mark.parametrize("kind", ["spheres", "clusters"])
+def test_small_pour_comes_to_rest_in_the_box(kind, tmp_path):
+    sim = td.Simulation(pour_scene(kind=kind, count=60 if kind == "spheres" else 20))
+    summary = sim.run(tmp_path)
+    hist = np.genfromtxt(tmp_path / "history.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    fill = hist[hist["phase"] == "fill"]
+    assert fill["time_s"][-1] < 1.5 - 1e-9  # came to rest before the cap
+    assert fill["max_speed_m_s"][-1] < 0.01
+    init = np.load(tmp_path / "initial.npz")  # the initial state: inside the box, not overlapping much
+    sim0 = td.Simulation.load(tmp_path / "initial.npz")
+    s = sim0.state()
+    assert (s["x"][:, 0] - s["radius"] > -0.02 * R).all() and (s["x"][:, 0] + s["radius"] < 0.04 + 0.02 * R).all()
+    assert (s["x"][:, 1] - s["radius"] > -0.05 * R).all()
+    c = sim0.contacts()
+    assert c["overlap"][~c["bonded"]].max() < 0.05 * R
+    assert init is not None and summary["final_height_m"] <= summary["initial_height_m"] + 1e-6
+    for key in ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
+                "final_height_m", "runout_m", "coordination_number", "contacts", "mean_normal_force_N",
+                "max_normal_force_N", "kinetic_energy_J", "precision", "arch", "dt_s"):
+        assert key in summary, key
+    if kind == "clusters":
+        assert summary["clusters"] == 20 and summary["bonds"] > 20
+
+
+def test_spheres_only_scene_allocates_no_bond_field():
+    sim = td.Simulation(pour_scene(count=10))
+    assert not sim.config.bonds
+    assert not any(name.startswith("b_") for name in sim.fields.names)
+    assert not hasattr(sim.fields, "b_j")
+    clusters = td.Simulation(pour_scene(kind="clusters", count=4))
+    assert clusters.config.bonds and hasattr(clusters.fields, "b_j")
+    no_bonds = td.Simulation(pour_scene(kind="clusters", count=4, effects={"bonds": False}))
+    assert not hasattr(no_bonds.fields, "b_j")
+    verlet = "acc" in sim.fields.names
+    assert not verlet
+
+
+def test_rotation_off_keeps_particles_from_spinning():
+    sc = scene([{"x": 0.0, "y": R * 0.99, "vx": 0.5}], dt=1e-5, gravity=(0, -9.81), walls=[FLOOR],
+               effects={"rotation": False})
+    sim = td.Simulation(sc)
+    sim.step(2000)
+    assert np.all(sim.state()["omega"] == 0.0)
+    assert sim.state()["v"][0, 0] < 0.5  # friction still slows it
+
+
+def test_checkpoint_continues_bit_identically(tmp_path):
+    sc = pour_scene(count=40)
+    a = td.Simulation(sc)
+    a.step(3000)
+    a.save(tmp_path / "mid.npz")
+    a.step(3000)
+    b = td.Simulation.load(tmp_path / "mid.npz")
+    assert b.time == pytest.approx(a.time - 3000 * a.dt)
+    b.step(3000)
+    assert np.array_equal(a.state()["x"], b.state()["x"])
+    assert np.array_equal(a.state()["omega"], b.state()["omega"])
+    assert b.steps == a.steps
+
+
+def test_same_scene_same_result_and_serial_equals_parallel(monkeypatch):
+    import taichidem.simulation as S
+
+    sc = pour_scene(count=40)
+    runs = []
+    for below in (10**9, 10**9, 0):  # serial, serial again, parallel
+        monkeypatch.setattr(S, "SERIAL_BELOW", below)
+        sim = td.Simulation(sc)
+        sim.step(4000)
+        runs.append(sim.state()["x"])
+    assert np.array_equal(runs[0], runs[1])
+    assert np.array_equal(runs[0], runs[2])
+
+
+def test_overflowing_neighbour_slots_regrow_and_redo():
+    """Start with 2 slots per particle: the first chunk overflows, is redone with more room, and
+    gives exactly what a run with room from the start gives."""
+    sc = pour_scene(count=40)
+    small = td.Simulation(sc, slots=2)
+    small.step(3000)
+    big = td.Simulation(sc, slots=16)
+    big.step(3000)
+    assert small.regrows >= 1 and small.config.slots > 2
+    assert np.array_equal(small.state()["x"], big.state()["x"])
