@@ -16,7 +16,7 @@ install: $(BIN)/python
 demo: install
 	$(BIN)/taichidem run scenes/case1_spheres.toml
 	$(BIN)/taichidem run scenes/case2_clusters.toml
-	$(BIN)/python -m taichidem.compare_summaries outputs/case1_spheres outputs/case2_clusters
+	$(BIN)/taichidem compare outputs/case1_spheres outputs/case2_clusters
 
 test: $(BIN)/python
 	$(BIN)/pip install -q -e ".[test]"

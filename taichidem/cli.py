@@ -18,8 +18,7 @@ EXIT_BAD_INPUT = 2
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's usage errors: one line, exit 2
-        print(f"taichidem: error: {message}; fix: see 'taichidem {self.prog.split()[-1]} --help'",
-              file=sys.stderr)
+        print(f"taichidem: error: {message}; fix: see '{self.prog} --help'", file=sys.stderr)
         sys.exit(EXIT_BAD_INPUT)
 
 
@@ -38,6 +37,10 @@ def _parser():
             s.add_argument("--out", help="output folder (default outputs/<scene name>)")
             s.add_argument("--arch", default="cpu", choices=["cpu", "gpu", "cuda", "vulkan"])
             s.add_argument("--quiet", action="store_true", help="no progress bar")
+    c = sub.add_parser("compare", help="compare two runs side by side (the paper's Case1 | Case2)")
+    c.add_argument("run_a", help="output folder of a run (with summary.json)")
+    c.add_argument("run_b")
+    c.add_argument("--out", default="outputs", help="where comparison.md goes (default outputs/)")
     return p
 
 
@@ -92,10 +95,52 @@ def cmd_run(args) -> int:
     return 0
 
 
+COMPARED = [("particles", "{:d}"), ("clusters", "{:d}"), ("initial_height_m", "{:.4f}"),
+            ("final_height_m", "{:.4f}"), ("runout_m", "{:.4f}"), ("coordination_number", "{:.3f}"),
+            ("contacts", "{:d}"), ("mean_normal_force_N", "{:.3e}"), ("max_normal_force_N", "{:.3e}"),
+            ("moving_particles", "{:d}"), ("simulated_time_s", "{:.3f}"), ("steps", "{:d}"),
+            ("wall_time_s", "{:.1f}"), ("particle_steps_per_s", "{:.3e}")]
+
+
+def compare_runs(a: dict, b: dict, name_a: str, name_b: str) -> tuple[str, list]:
+    """A markdown table of two summaries and the paper's findings (B = clusters, A = spheres):
+    B ends higher, runs out shorter and has a lower coordination number."""
+    lines = [f"| quantity | {name_a} | {name_b} |", "| --- | --- | --- |"]
+    for key, fmt in COMPARED:
+        if key in a and key in b:
+            lines.append(f"| {key} | {fmt.format(a[key])} | {fmt.format(b[key])} |")
+    checks = [("final height higher for B", b["final_height_m"] > a["final_height_m"]),
+              ("runout shorter for B", b.get("runout_m", 0) < a.get("runout_m", 0)),
+              ("coordination number lower for B", b["coordination_number"] < a["coordination_number"])]
+    lines.append("")
+    lines += [f"- {'yes' if ok else 'NO'}: {what} (as the paper found)" for what, ok in checks]
+    return "\n".join(lines) + "\n", checks
+
+
+def cmd_compare(args) -> int:
+    runs = []
+    for d in (args.run_a, args.run_b):
+        path = Path(d) / "summary.json"
+        try:
+            runs.append(json.loads(path.read_text()))
+        except (OSError, ValueError) as e:
+            raise SceneError(str(path), "<file>", f"cannot be read ({e})", "run the scene first: taichidem run SCENE")
+    text, _ = compare_runs(runs[0], runs[1], Path(args.run_a).name, Path(args.run_b).name)
+    print(text)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "comparison.md").write_text(text)
+    print(f"written {out / 'comparison.md'}")
+    return 0
+
+
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
     try:
-        return {"run": cmd_run, "check": cmd_check}[args.command](args)
+        args = _parser().parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage error (2), already printed
+        return int(e.code or 0)
+    try:
+        return {"run": cmd_run, "check": cmd_check, "compare": cmd_compare}[args.command](args)
     except SceneError as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
