@@ -60,7 +60,7 @@ def main():
         dt_fill = builder.resolve_dt(scene, sim.bodies, "auto")
         sim.step(1, dt=dt_fill)  # compile
         pour = timed(sim, args.steps, dt_fill)
-        for _ in range(400):  # settle (untimed): at most 0.4 s x (1000 x dt_fill)
+        for _ in range(40):  # settle (untimed): at most 40 000 steps of dt_fill (0.6 s)
             sim.step(1000, dt=dt_fill)
             if np.linalg.norm(sim.state()["v"], axis=1).max() < 0.02:
                 break

@@ -89,14 +89,16 @@ def cmd_run(args) -> int:
     sim = Simulation(scene, arch=args.arch)
     summary = sim.run(out, progress=not args.quiet)
     keys = ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
-            "initial_height_m", "final_height_m", "runout_m", "coordination_number", "max_normal_force_N")
+            "initial_height_m", "final_height_m", "runout_m", "runout_p95_m", "runout_front_m",
+            "coordination_number", "max_normal_force_N")
     print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
     print(f"outputs in {out}/")
     return 0
 
 
 COMPARED = [("particles", "{:d}"), ("clusters", "{:d}"), ("initial_height_m", "{:.4f}"),
-            ("final_height_m", "{:.4f}"), ("runout_m", "{:.4f}"), ("coordination_number", "{:.3f}"),
+            ("final_height_m", "{:.4f}"), ("runout_m", "{:.4f}"), ("runout_p95_m", "{:.4f}"),
+            ("runout_front_m", "{:.4f}"), ("coordination_number", "{:.3f}"),
             ("contacts", "{:d}"), ("mean_normal_force_N", "{:.3e}"), ("max_normal_force_N", "{:.3e}"),
             ("moving_particles", "{:d}"), ("simulated_time_s", "{:.3f}"), ("steps", "{:d}"),
             ("wall_time_s", "{:.1f}"), ("particle_steps_per_s", "{:.3e}")]
@@ -110,7 +112,7 @@ def compare_runs(a: dict, b: dict, name_a: str, name_b: str) -> tuple[str, list]
         if key in a and key in b:
             lines.append(f"| {key} | {fmt.format(a[key])} | {fmt.format(b[key])} |")
     checks = [("final height higher for B", b["final_height_m"] > a["final_height_m"]),
-              ("runout shorter for B", b.get("runout_m", 0) < a.get("runout_m", 0)),
+              ("runout (95 % of particles) shorter for B", b["runout_p95_m"] < a["runout_p95_m"]),
               ("coordination number lower for B", b["coordination_number"] < a["coordination_number"])]
     lines.append("")
     lines += [f"- {'yes' if ok else 'NO'}: {what} (as the paper found)" for what, ok in checks]

@@ -100,10 +100,18 @@ class Fields:
             self.layout[name] = (np_dtype, tuple(shape) + ((2,) if vec else ()))
 
         # particles: state (changes) and model (fixed)
-        for name in ("x", "v", "x_new", "v_new", "x_ref"):
+        # Positions and rotation angles are float64 whatever the precision: at the paper's dt a step
+        # moves a particle by about one f32 ulp of a position of 0.3 m (3e-8 m), so f32 positions
+        # would round most of each step's motion away (slow particles would not move at all).
+        # Relative vectors are formed in f64 and then cast, so contact geometry keeps its digits.
+        for name in ("x", "x_new", "x_ref"):
+            add(name, ti.f64, (n,), vec=True)
+        for name in ("phi", "phi_new"):
+            add(name, ti.f64, (n,))
+        for name in ("v", "v_new"):
             add(name, real, (n,), vec=True)
-        for name in ("omega", "phi", "omega_new", "phi_new", "radius", "inv_mass", "mass", "inv_inertia",
-                     "inertia", "compliance", "shear_ratio"):
+        for name in ("omega", "omega_new", "radius", "inv_mass", "mass", "inv_inertia", "inertia", "compliance",
+                     "shear_ratio"):
             add(name, real, (n,))
         add("cluster", ti.i32, (n,))
         if cfg.integrator == "verlet":
@@ -132,7 +140,7 @@ class Fields:
             for name in ("b_es", "b_em", "b_fn", "b_fs"):
                 add(name, real, (n, B))
         # walls
-        add("w_point", real, (W,), vec=True)
+        add("w_point", ti.f64, (W,), vec=True)
         add("w_normal", real, (W,), vec=True)
         add("w_on", ti.i32, (W,))
         # flags: rebuild the lists next step; some particle moved over skin/2 since the last
@@ -425,14 +433,14 @@ def make_kernels(cfg: Config, f: Fields):
                 near = False
                 if s >= 0:
                     j = f.cell_particles[s]
-                    d = f.x[j] - xi
+                    d = ti.cast(f.x[j] - xi, real)
                     reach = Ri + f.radius[j] + skin
                     near = j != i and d.dot(d) < reach * reach
                     if ti.static(cfg.bonds):  # bonded members meet through their bonds only
                         near = near and not (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
                 else:
                     w = q - 9
-                    near = f.w_on[w] != 0 and (xi - f.w_point[w]).dot(f.w_normal[w]) < Ri + skin
+                    near = f.w_on[w] != 0 and ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w]) < Ri + skin
                 if near:
                     if found < S:
                         touch = 0
@@ -480,7 +488,7 @@ def make_kernels(cfg: Config, f: Fields):
                 m_d = 0.0
                 ratio = ti.cast(cfg.shear_ratio, real)
                 if j >= 0:
-                    d = f.x[j] - xi
+                    d = ti.cast(f.x[j] - xi, real)
                     rsum = Ri + f.radius[j]
                     if ti.static(uniform):
                         rsum = U.rsum
@@ -500,7 +508,7 @@ def make_kernels(cfg: Config, f: Fields):
                 else:  # a wall: infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
                     w = -1 - j
                     if f.w_on[w] != 0:
-                        overlap = Ri - (xi - f.w_point[w]).dot(f.w_normal[w])
+                        overlap = Ri - ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w])
                         nrm = -f.w_normal[w]
                         if ti.static(uniform):
                             E_star, R_star, m_d, ratio = U.E_wall, U.R, U.m, U.ratio_wall
@@ -541,7 +549,7 @@ def make_kernels(cfg: Config, f: Fields):
             if ti.static(cfg.bonds):
                 for k in range(f.b_count[i]):
                     j = f.b_j[i, k]
-                    d = f.x[j] - xi
+                    d = ti.cast(f.x[j] - xi, real)
                     dist = d.norm()
                     nrm = d / dist
                     tan = ti.Vector([-nrm[1], nrm[0]])
@@ -579,12 +587,12 @@ def make_kernels(cfg: Config, f: Fields):
             if ti.static(verlet):
                 f.acc[i] = a
                 f.alpha[i] = alpha
-            x_next = xi + v_next * dt
+            x_next = xi + ti.cast(v_next * dt, ti.f64)
             f.v_new[i] = v_next
             f.omega_new[i] = w_next
             f.x_new[i] = x_next
-            f.phi_new[i] = f.phi[i] + w_next * dt
-            moved = x_next - f.x_ref[i]
+            f.phi_new[i] = f.phi[i] + ti.cast(w_next * dt, ti.f64)
+            moved = ti.cast(x_next - f.x_ref[i], real)
             if moved.dot(moved) > 0.25 * skin * skin:  # moved over skin/2: rebuild next step
                 f.moved_far[0] = 1  # every writer writes 1: no atomic (a shared atomic costs 15 %)
 

@@ -84,12 +84,14 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
     }
     if initial is not None:
         left, right = initial["left_m"], initial["right_m"]
-        xs = x[rest]
-        Rs = R[rest]
-        runout = 0.0
-        if len(xs):  # from the initial mass's side (its wall) to the farthest particle at rest
-            runout = max(0.0, float((xs[:, 0] + Rs).max() - right), float(left - (xs[:, 0] - Rs).min()))
-        out.update({"runout_m": runout, "initial_height_m": initial["height_m"],
+        # each particle's distance beyond the initial mass's sides (its walls), either way
+        beyond = np.maximum.reduce([x[:, 0] + R - right, left - (x[:, 0] - R), np.zeros(n)])
+        out.update({
+            # the farthest particle at rest (0 when none beyond the walls is at rest)
+            "runout_m": float(beyond[rest].max()) if rest.any() else 0.0,
+            "runout_front_m": float(beyond.max()),  # the farthest particle, moving or not
+            "runout_p95_m": float(np.percentile(beyond, 95)),  # 95 % of the particles lie within
+            "initial_height_m": initial["height_m"],
                     "initial_left_m": left, "initial_right_m": right, "probe_particle": initial["probe"]})
     return out
 

@@ -40,14 +40,12 @@ def test_particle_resting_on_the_floor_has_the_hertz_overlap(precision, model, f
     E = SOIL["young_modulus"] / (1 - SOIL["poisson_ratio"] ** 2)
     hertz = (3 * mass() * g / (4 * E * math.sqrt(R))) ** (2 / 3)
     overlap = R - sim.state()["x"][0, 1]
-    # f32 holds y = 2 mm to one ulp of 2.3e-10 m, and a particle stalls where v dt drops below
-    # half an ulp: allow 64 ulp of y (1.5e-8 m, under 1 % of this overlap)
-    tol = 64 * float(np.spacing(np.float32(R))) if precision == "f32" else 1e-6 * hertz
+    # positions are f64 in both precisions; f32 forces leave about 5e-5 of the overlap
+    tol = (2e-4 if precision == "f32" else 1e-6) * hertz
     if model == "paper":  # e_n += K(delta) du sums K at each increment's end: the resting overlap
         tol = max(tol, 0.01 * hertz)  # depends on the loading path and dt (here 0.3 % short)
     assert overlap == pytest.approx(hertz * factor ** (2 / 3), abs=tol)
-    # at rest: in f32, to within the speed whose step v dt is below half an ulp of y
-    assert abs(sim.state()["v"][0, 1]) < (tol / 128 / 1e-5 * 1.01 if precision == "f32" else 1e-6)
+    assert abs(sim.state()["v"][0, 1]) < 1e-6
 
 
 def all_pairs(x, r):
