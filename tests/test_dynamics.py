@@ -227,3 +227,12 @@ def test_overflowing_neighbour_slots_regrow_and_redo():
     big.step(3000)
     assert small.regrows >= 1 and small.config.slots > 2
     assert np.array_equal(small.state()["x"], big.state()["x"])
+
+
+def test_slow_particle_far_from_the_origin_moves_in_f32():
+    """At x = 3 m one f32 ulp is 2.4e-7 m: a step of 0.05 m/s x 2e-6 s (1e-7 m) would round to
+    nothing. Positions are float64 in both precisions, so the drift is v t."""
+    sc = scene([{"x": 3.0, "y": 0.0, "vx": 0.05}], precision="f32", dt=2e-6, domain=((-4, -1), (4, 1)))
+    sim = td.Simulation(sc)
+    sim.step(10000)
+    assert sim.state()["x"][0, 0] - 3.0 == pytest.approx(0.05 * 0.02, rel=1e-6)
