@@ -116,7 +116,7 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", bar_format=
+        bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", mininterval=1.0, bar_format=
                    "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
 
     def mark_initial():
@@ -146,6 +146,8 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
             sim.remove_walls(ph.remove_walls)
         sim.dt = builder.resolve_dt(scene, sim.bodies, ph.dt)
         t_start = sim.time
+        if bar is not None:
+            bar.set_description(f"{scene.name}: {ph.name or k}", refresh=False)
         every_hist = max(1, round(scene.output.history_interval / sim.dt))
         every_rest = max(1, round(scene.output.rest_check_interval / sim.dt))
         total = max(1, round(ph.duration / sim.dt))
@@ -157,7 +159,6 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
             nxt = min(total, (done // every_hist + 1) * every_hist, (done // every_rest + 1) * every_rest)
             sim.step(nxt - done)
             if bar is not None:
-                bar.set_description(f"{scene.name}: {ph.name or k}")
                 bar.update(nxt * sim.dt - done * sim.dt)
             done = nxt
             if done % every_hist == 0 or done == total:

@@ -25,9 +25,10 @@ from .scene import Scene
 ARCHS = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan"}
 _runtime = {"key": None}
 
-# Below this many particles one kernel launch runs many steps with serial loops, which beats a
-# parallel dispatch per step (benchmarks/NOTES.md); above it each step is one parallel launch.
-SERIAL_BELOW = 4000
+# On the CPU, below this many particles one kernel launch runs many steps with serial loops;
+# above it each step is one parallel launch. On the project's 2-vCPU machines serial matched or
+# beat parallel even at 16 000 particles (benchmarks/NOTES.md); other backends are always parallel.
+SERIAL_BELOW = 20000
 CHUNK_STEPS = 500  # steps between overflow checks (and device-side snapshots to redo from)
 SKIN = 0.25  # Verlet-list skin, as a fraction of the smallest radius
 
@@ -60,7 +61,10 @@ def _uniform_constants(b, contact) -> tuple:
 
 
 class Simulation:
-    def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12):
+    def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12,
+                 serial: bool | None = None):
+        """serial: run many steps per launch with serial loops (True), one parallel launch per
+        step (False), or choose by particle count (None: serial below SERIAL_BELOW, on the CPU)."""
         self.scene = scene
         self.arch = arch
         self.precision = precision or scene.simulation.precision
@@ -92,7 +96,7 @@ class Simulation:
             c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator, bond_kn=kb,
             bond_shear_ratio=(scene.bonds.shear_ratio if scene.bonds.shear_ratio is not None else
                               (c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.mean()))),
-            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0, serial=n < SERIAL_BELOW,
+            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0, serial=(n < SERIAL_BELOW and arch == "cpu") if serial is None else serial,
             uniform=_uniform_constants(b, c))
         self._allocate(self.config)
         self._upload_bodies()
@@ -108,6 +112,8 @@ class Simulation:
         up = {name: getattr(b, name) for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia",
                                                    "compliance", "shear_ratio", "cluster")}
         up.update(inv_mass=1.0 / b.mass, inv_inertia=1.0 / b.inertia, rebuild=np.ones(1))
+        if not cfg.rotation:  # rotation off: no spin at all, not even an initial one
+            up["omega"] = np.zeros(cfg.n)
         if cfg.n_walls:
             up.update(w_point=b.wall_point, w_normal=b.wall_normal, w_on=np.ones(cfg.n_walls))
         if cfg.bonds:
@@ -243,12 +249,12 @@ class Simulation:
         tmp.replace(path)  # atomic: a crash never leaves a half-written checkpoint
 
     @classmethod
-    def load(cls, path, arch: str = "cpu") -> "Simulation":
+    def load(cls, path, arch: str = "cpu", serial: bool | None = None) -> "Simulation":
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
         scene = Scene.from_dict(meta["scene"], name=meta["scene_name"], source=meta["source"])
-        sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"])
+        sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"], serial=serial)
         sim.fields.from_numpy(arrays)
         sim.time, sim.steps, sim.dt = meta["time"], meta["steps"], meta["dt"]
         sim.loaded_extra = meta["extra"]

@@ -203,14 +203,11 @@ def test_checkpoint_continues_bit_identically(tmp_path):
     assert b.steps == a.steps
 
 
-def test_same_scene_same_result_and_serial_equals_parallel(monkeypatch):
-    import taichidem.simulation as S
-
+def test_same_scene_same_result_and_serial_equals_parallel():
     sc = pour_scene(count=40)
     runs = []
-    for below in (10**9, 10**9, 0):  # serial, serial again, parallel
-        monkeypatch.setattr(S, "SERIAL_BELOW", below)
-        sim = td.Simulation(sc)
+    for serial in (True, True, False):
+        sim = td.Simulation(sc, serial=serial)
         sim.step(4000)
         runs.append(sim.state()["x"])
     assert np.array_equal(runs[0], runs[1])
