@@ -83,20 +83,22 @@ class Simulation:
         (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
         grid_shape = (max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell)))
         use_bonds = fx.bonds and len(b.bonds) > 0
-        bond_slots = int(np.bincount(b.bonds.ravel(), minlength=n).max()) if use_bonds else 0
         damping = c.damping if fx.damping else "none"
-        kb = builder.default_bond_stiffness(scene, b) if use_bonds else 0.0
-        contact_ratio = c.shear_ratio if c.shear_ratio is not None else -1.0
+        bond_ratio = next(r for r in (scene.bonds.shear_ratio, c.shear_ratio, float(b.shear_ratio.mean()))
+                          if r is not None)
         self.config = Config(
-            n=n, slots=slots, bond_slots=bond_slots, n_walls=len(b.wall_names), grid_origin=(x0, y0),
-            cell_size=cell, grid_shape=grid_shape, skin=skin, real=self.precision, normal=c.normal, damping=damping,
-            reduced_mass=c.damping_mass == "reduced", beta=restitution_beta(c.normal, c.restitution),
-            mu=c.friction, k_linear=float(c.stiffness or 0.0), shear_ratio=contact_ratio,
-            gravity=tuple(scene.simulation.gravity) if fx.gravity else (0.0, 0.0), friction=fx.friction and
-            c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator, bond_kn=kb,
-            bond_shear_ratio=(scene.bonds.shear_ratio if scene.bonds.shear_ratio is not None else
-                              (c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.mean()))),
-            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0, serial=(n < SERIAL_BELOW and arch == "cpu") if serial is None else serial,
+            n=n, slots=slots, n_walls=len(b.wall_names),
+            bond_slots=int(np.bincount(b.bonds.ravel(), minlength=n).max()) if use_bonds else 0,
+            grid_origin=(x0, y0), cell_size=cell, grid_shape=grid_shape, skin=skin, real=self.precision,
+            normal=c.normal, damping=damping, reduced_mass=c.damping_mass == "reduced",
+            beta=restitution_beta(c.normal, c.restitution) if damping == "restitution" else 0.0,
+            mu=c.friction, k_linear=float(c.stiffness or 0.0),
+            shear_ratio=-1.0 if c.shear_ratio is None else c.shear_ratio,  # < 0: Mindlin per particle
+            gravity=tuple(scene.simulation.gravity) if fx.gravity else (0.0, 0.0),
+            friction=fx.friction and c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator,
+            bond_kn=builder.default_bond_stiffness(scene, b) if use_bonds else 0.0, bond_shear_ratio=bond_ratio,
+            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0,
+            serial=(n < SERIAL_BELOW and arch == "cpu") if serial is None else serial,
             uniform=_uniform_constants(b, c))
         self._allocate(self.config)
         self._upload_bodies()
