@@ -72,7 +72,7 @@ STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", 
 
 # Fields that never travel to numpy: per-step scratch, and the cell grid (rebuilt from x).
 SCRATCH = ("x_new", "v_new", "omega_new", "phi_new", "cell_count", "cell_start", "particle_cell",
-           "cell_particles")
+           "cell_particles", "pair_force", "pair_moment")
 
 
 class Fields:
@@ -114,6 +114,9 @@ class Fields:
                      "shear_ratio"):
             add(name, real, (n,))
         add("cluster", ti.i32, (n,))
+        if cfg.serial:  # forces from pairs owned by lower-index particles (half lists)
+            add("pair_force", real, (n,), vec=True)
+            add("pair_moment", real, (n,))
         if cfg.integrator == "verlet":
             add("acc", real, (n,), vec=True)  # a and alpha of the previous step, for the predictor
             add("alpha", real, (n,))
@@ -286,6 +289,11 @@ def make_kernels(cfg: Config, f: Fields):
     # 2/3 of K_n for both Hertzian models (paper: 2/3 Hertz force; hertz: K_n is the tangent).
     k_damp_factor = 2.0 / 3.0 if (damp == "restitution" and cfg.normal != "linear") else 1.0
     uniform = bool(cfg.uniform)  # all particles alike: the pair constants compile in
+    # Serial path: half neighbour lists (each pair once, owned by its lower index i), the pair's
+    # force on j added to j's accumulator; the loop runs i in order, so every j < i has added its
+    # share before i integrates: half the contact work, deterministic. The parallel path keeps
+    # full lists and a gather (each pair from both sides), since a scatter would need atomics.
+    half = cfg.serial
     U = SimpleNamespace(**(dict(cfg.uniform) if uniform else {
         k: 0.0 for k in ("rsum", "E_star", "R_star", "m_d", "ratio", "E_wall", "R", "m", "ratio_wall")}))
 
@@ -436,6 +444,8 @@ def make_kernels(cfg: Config, f: Fields):
                     d = ti.cast(f.x[j] - xi, real)
                     reach = Ri + f.radius[j] + skin
                     near = j != i and d.dot(d) < reach * reach
+                    if ti.static(half):  # each pair listed once, by its lower index
+                        near = near and j > i
                     if ti.static(cfg.bonds):  # bonded members meet through their bonds only
                         near = near and not (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
                 else:
@@ -466,7 +476,6 @@ def make_kernels(cfg: Config, f: Fields):
 
     @ti.func
     def forces_and_integrate(dt):
-        ti.loop_config(block_dim=1024)
         for i in range(n):
             if f.rebuild[0] != 0:
                 rebuild_row(i)
@@ -531,6 +540,10 @@ def make_kernels(cfg: Config, f: Fields):
                                                      R_star, m_d, ratio, sqrt_ratio)
                     force += -f_n * nrm - f_s * tan
                     moment += -Ri * f_s
+                    if ti.static(half):  # the partner's share, added before it integrates
+                        if j >= 0:
+                            f.pair_force[j] += f_n * nrm + f_s * tan
+                            f.pair_moment[j] += -f.radius[j] * f_s
                     f.c_touch[i, k] = 1
                     f.c_en[i, k] = e_n
                     f.c_fn[i, k] = f_n
@@ -576,6 +589,12 @@ def make_kernels(cfg: Config, f: Fields):
                     f.b_fs[i, k] = f_s
                     force += -f_n * nrm - f_s * tan
                     moment += -Ri * f_s - m_b
+
+            if ti.static(half):  # the shares of the pairs owned by lower-index particles
+                force += f.pair_force[i]
+                moment += f.pair_moment[i]
+                f.pair_force[i] = ti.Vector([0.0, 0.0], dt=real)
+                f.pair_moment[i] = 0.0
 
             # integrate: semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet (see dashpot_velocity)
             a = force * f.inv_mass[i]

@@ -60,6 +60,35 @@ def _uniform_constants(b, contact) -> tuple:
             ("E_wall", 1 / comp), ("R", R), ("m", m), ("ratio_wall", ratio))
 
 
+def _convert_lists(a: dict, to_half: bool) -> dict:
+    """Neighbour slots between the serial path's half lists (each pair once, in its lower index's
+    row) and the parallel path's full lists (in both rows; a pair's f_n, f_s and history are the
+    same seen from either side), keeping every contact's history."""
+    n = len(a["nb_count"])
+    rows = [[] for _ in range(n)]
+    names = [k for k in ("c_touch", "c_en", "c_fn", "c_es", "c_fs") if k in a]
+    for i in range(n):
+        for k in range(a["nb_count"][i]):
+            j = int(a["nb_j"][i, k])
+            entry = (j, [a[nm][i, k] for nm in names])
+            if j < 0 or not to_half or j > i:
+                rows[i].append(entry)
+            if not to_half and j > i:
+                rows[j].append((i, entry[1]))
+    S = max(a["nb_j"].shape[1], max((len(r) for r in rows), default=0))
+    out = dict(a)
+    out["nb_count"] = np.array([len(r) for r in rows], dtype=a["nb_count"].dtype)
+    out["nb_j"] = np.full((n, S), -2, dtype=a["nb_j"].dtype)
+    for nm in names:
+        out[nm] = np.zeros((n, S), dtype=a[nm].dtype)
+    for i, r in enumerate(rows):
+        for k, (j, vals) in enumerate(r):
+            out["nb_j"][i, k] = j
+            for nm, v in zip(names, vals):
+                out[nm][i, k] = v
+    return out
+
+
 class Simulation:
     def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12,
                  serial: bool | None = None):
@@ -245,7 +274,7 @@ class Simulation:
         arrays = {f"field_{k}": v for k, v in self.fields.to_numpy().items()}
         meta = {"scene": self.scene.raw, "scene_name": self.scene.name, "source": self.scene.source,
                 "time": self.time, "steps": self.steps, "dt": self.dt, "precision": self.precision,
-                "slots": self.config.slots, "extra": extra or {}}
+                "slots": self.config.slots, "half_lists": self.config.serial, "extra": extra or {}}
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
         tmp.replace(path)  # atomic: a crash never leaves a half-written checkpoint
@@ -257,6 +286,9 @@ class Simulation:
             arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
         scene = Scene.from_dict(meta["scene"], name=meta["scene_name"], source=meta["source"])
         sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"], serial=serial)
+        if meta.get("half_lists", False) != sim.config.serial:  # saved by the other kernel path
+            arrays = _convert_lists(arrays, to_half=sim.config.serial)
+            sim = cls(scene, arch=arch, precision=meta["precision"], slots=arrays["nb_j"].shape[1], serial=serial)
         sim.fields.from_numpy(arrays)
         sim.time, sim.steps, sim.dt = meta["time"], meta["steps"], meta["dt"]
         sim.loaded_extra = meta["extra"]

@@ -203,15 +203,37 @@ def test_checkpoint_continues_bit_identically(tmp_path):
     assert b.steps == a.steps
 
 
-def test_same_scene_same_result_and_serial_equals_parallel():
-    sc = pour_scene(count=40)
-    runs = []
-    for serial in (True, True, False):
+def test_same_scene_same_result_on_each_kernel_path():
+    """Each path is deterministic. The serial path computes each pair once (half lists) and the
+    parallel one from both sides, so they sum forces in another order: equal to rounding."""
+    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
+    runs = {}
+    for serial in (True, True, False, False):
         sim = td.Simulation(sc, serial=serial)
         sim.step(4000)
-        runs.append(sim.state()["x"])
-    assert np.array_equal(runs[0], runs[1])
-    assert np.array_equal(runs[0], runs[2])
+        x = sim.state()["x"]
+        if serial in runs:
+            assert np.array_equal(runs[serial], x)
+        runs[serial] = x
+    assert np.abs(runs[True] - runs[False]).max() < 1e-9
+
+
+def test_checkpoint_moves_between_kernel_paths(tmp_path):
+    """A checkpoint of the serial path (half lists) continues on the parallel one (full lists) and
+    back, keeping every contact's history."""
+    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
+    a = td.Simulation(sc, serial=True)
+    a.step(3000)
+    a.save(tmp_path / "a.npz")
+    b = td.Simulation.load(tmp_path / "a.npz", serial=False)
+    c0, c1 = a.contacts(), b.contacts()
+    assert sorted(zip(c0["i"], c0["j"])) == sorted(zip(c1["i"], c1["j"]))
+    b.save(tmp_path / "b.npz")
+    c = td.Simulation.load(tmp_path / "b.npz", serial=True)
+    for sim in (a, b, c):
+        sim.step(2000)
+    assert np.abs(a.state()["x"] - b.state()["x"]).max() < 1e-9
+    assert np.abs(a.state()["x"] - c.state()["x"]).max() < 1e-9
 
 
 def test_overflowing_neighbour_slots_regrow_and_redo():
