@@ -128,6 +128,9 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
         if out is not None:
             sim.save(out / "initial.npz", extra={"initial": initial})
 
+    # a bond counts as in tension beyond 0.1 % of a particle's weight, not at rounding noise
+    tension_floor = 1e-3 * float(sim.bodies.mass.mean()) * max(abs(scene.simulation.gravity[1]), 1e-12)
+
     def record(phase_name):
         c = sim.contacts()
         s = sim.state()
@@ -135,7 +138,7 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
         if probe is not None:
             pmax, pmin, psum = probe_forces(c, probe)
         history.append([sim.time, phase_name, sim.kinetic_energy(), int((~c["bonded"]).sum()),
-                        int((c["bonded"] & (c["normal_force"] < 0)).sum()),
+                        int((c["bonded"] & (c["normal_force"] < -tension_floor)).sum()),
                         float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum])
 
     if init_at == -1:

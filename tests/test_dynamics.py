@@ -165,6 +165,7 @@ def test_small_pour_comes_to_rest_in_the_box(kind, tmp_path):
         assert key in summary, key
     if kind == "clusters":
         assert summary["clusters"] == 20 and summary["bonds"] > 20
+        assert hist["bonds_in_tension"][1] == 0  # free fall: no bond pulls (rounding is not tension)
 
 
 def test_spheres_only_scene_allocates_no_bond_field():
