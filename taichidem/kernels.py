@@ -196,10 +196,8 @@ class Fields:
             self._kernel("write", tuple(group), lead)(np.ascontiguousarray(np.concatenate(cols, axis=1)))
 
     def to_numpy(self) -> dict:
+        """Every field that travels (the whole state and model), by name."""
         return self.read(self.names)
-
-    def from_numpy(self, arrays: dict):
-        self.write(arrays)
 
     def _width(self, name) -> int:
         return int(np.prod(self.layout[name][1][1:], dtype=np.int64))

@@ -13,12 +13,6 @@ import taichi as ti
 
 
 @ti.func
-def hertz_force(E_star, R_star, overlap):
-    """Hertz: P = 4/3 E* sqrt(R*) delta^(3/2) (eq 2.31 with K = P / delta)."""
-    return 4.0 / 3.0 * E_star * ti.sqrt(R_star) * overlap * ti.sqrt(overlap)
-
-
-@ti.func
 def contact_radius(R_star, overlap):
     """a = sqrt(R* delta), m (eq 2.29)."""
     return ti.sqrt(R_star * overlap)

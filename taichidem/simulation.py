@@ -193,7 +193,7 @@ class Simulation:
         self._allocate(dataclasses.replace(self.config, slots=slots))
         snap["overflow"] = np.zeros(1, dtype=np.int32)
         snap["rebuild"] = np.ones(1, dtype=np.int32)
-        self.fields.from_numpy(snap)
+        self.fields.write(snap)
         self.regrows += 1
 
     def remove_walls(self, names):
@@ -289,7 +289,7 @@ class Simulation:
         if meta.get("half_lists", False) != sim.config.serial:  # saved by the other kernel path
             arrays = _convert_lists(arrays, to_half=sim.config.serial)
             sim = cls(scene, arch=arch, precision=meta["precision"], slots=arrays["nb_j"].shape[1], serial=serial)
-        sim.fields.from_numpy(arrays)
+        sim.fields.write(arrays)
         sim.time, sim.steps, sim.dt = meta["time"], meta["steps"], meta["dt"]
         sim.loaded_extra = meta["extra"]
         return sim
