@@ -295,8 +295,10 @@ class Simulation:
         return sim
 
     # ---------------------------------------------------------------- the protocol
-    def run(self, out_dir=None, progress: bool = False):
-        """Run the scene's phases, writing summary.json, history.csv, initial.npz, final.npz."""
+    def run(self, out_dir=None, progress: bool = False) -> dict:
+        """Run the scene's phases, writing summary.json, history.csv, initial.npz and final.npz to
+        out_dir (default outputs/<scene name>); returns the summary."""
         from .protocol import run_protocol
 
-        return run_protocol(self, out_dir, progress=progress)
+        return run_protocol(self, Path("outputs") / self.scene.name if out_dir is None else out_dir,
+                            progress=progress)

@@ -142,3 +142,12 @@ def test_console_script_error_has_no_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "taichidem", "check", str(path)], capture_output=True, text=True)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and "materials[0].density" in r.stderr
+
+
+def test_api_run_writes_outputs_by_default(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    sim = td.Simulation(td.load_scene(write(tmp_path, GOOD)))
+    summary = sim.run()
+    written = json.loads((tmp_path / "outputs" / "tiny" / "summary.json").read_text())
+    assert written["steps"] == summary["steps"] == 200
+    assert (tmp_path / "outputs" / "tiny" / "final.npz").exists()
