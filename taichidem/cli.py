@@ -12,6 +12,7 @@ from pathlib import Path
 
 from . import builder
 from .scene import Scene, SceneError, load_scene
+from .simulation import ArchError
 
 EXIT_BAD_INPUT = 2
 
@@ -83,9 +84,14 @@ def cmd_check(args) -> int:
 
 def cmd_run(args) -> int:
     scene, _, _ = _prepare(args)
-    out = Path(args.out) if args.out else Path("outputs") / scene.name
-    from .simulation import Simulation
+    from .simulation import Simulation, resolve_arch
 
+    resolve_arch(args.arch)  # before the output folder is made
+    out = Path(args.out) if args.out else Path("outputs") / scene.name
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SceneError(str(out), "--out", f"cannot be made a folder ({e.strerror})", "give a folder path") from None
     sim = Simulation(scene, arch=args.arch)
     summary = sim.run(out, progress=not args.quiet)
     keys = ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
@@ -146,6 +152,12 @@ def main(argv=None) -> int:
     except SceneError as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except ArchError as e:
+        print(f"taichidem: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except FloatingPointError as e:  # the run blew up: say where, no traceback
+        print(f"taichidem: error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("taichidem: interrupted", file=sys.stderr)
         return 130

@@ -52,6 +52,20 @@ def probe_forces(contacts, probe: int):
     return float(fn.max()), float(fn.min()), float(fn.sum())
 
 
+def box_sides(scene, left, right):
+    """x of the initial box's side walls, the ones a phase removes (normal along +x: the left,
+    along -x: the right); where there is none, the mass's own extent (left, right)."""
+    removed = {w for ph in scene.phases for w in ph.remove_walls}
+    for w in scene.walls:
+        if w.name in removed:
+            nx = w.normal[0] / math.hypot(*w.normal)
+            if nx > 0.99:
+                left = w.point[0]
+            elif nx < -0.99:
+                right = w.point[0]
+    return left, right
+
+
 def mass_extent(state):
     x, R = state["x"], state["radius"]
     return float((x[:, 0] - R).min()), float((x[:, 0] + R).max()), float((x[:, 1] + R).max())
@@ -123,6 +137,7 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
         nonlocal initial, probe
         st = sim.state()
         left, right, height = mass_extent(st)
+        left, right = box_sides(scene, left, right)
         probe = choose_probe(st)
         initial = {"left_m": left, "right_m": right, "height_m": height, "probe": probe, "time_s": sim.time}
         if out is not None:

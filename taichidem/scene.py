@@ -55,6 +55,8 @@ class SimulationSection:
         if self.dt != "auto" and not self.dt > 0:
             err("dt", f"must be > 0 s or \"auto\" (got {self.dt})", "set dt = 2e-6 (the paper's) or \"auto\"")
         _positive(err, self, "dt_safety", "duration", "expected_overlap")
+        if self.seed < 0:
+            err("seed", f"must be >= 0 (got {self.seed})", "use a non-negative integer")
         if self.dt_safety > 1:
             err("dt_safety", f"must be <= 1 (got {self.dt_safety})", "use a fraction of the critical step, e.g. 0.1")
 
@@ -199,6 +201,10 @@ class Generator:
                 "give the box to fill")
         if self.spacing < 1:
             err("spacing", f"must be >= 1 (got {self.spacing})", "use 1.05")
+        if not 0 <= self.jitter <= 1:
+            err("jitter", f"must be in [0, 1] (got {self.jitter})", "use 0.5: larger shifts would overlap grains")
+        if self.speed < 0:
+            err("speed", f"must be >= 0 m/s (got {self.speed})", "use 0")
         for s in self.shapes:
             if s not in SHAPES:
                 err("shapes", f"unknown shape {s!r}", f"use some of {list(SHAPES)}")
@@ -359,6 +365,8 @@ def apply_overrides(raw: dict, overrides: list[str], source: str = "--set") -> d
                     raise SceneError("--set", path, f"no entry {p!r}", "index arrays as phases.1.dt") from None
             else:
                 node = node.setdefault(p, {})
+            if not isinstance(node, (dict, list)):
+                raise SceneError("--set", path, f"{p!r} is a value, not a table", "set it directly, e.g. simulation.dt=1e-5")
         if isinstance(node, list):
             raise SceneError("--set", path, "names an array", "index it, e.g. phases.1.dt=1e-5")
         node[key] = value

@@ -33,13 +33,32 @@ CHUNK_STEPS = 500  # steps between overflow checks (and device-side snapshots to
 SKIN = 0.25  # Verlet-list skin, as a fraction of the smallest radius
 
 
+class ArchError(RuntimeError):
+    """The asked-for backend is not available on this machine."""
+
+
+def resolve_arch(arch: str) -> str:
+    """The backend that will run: "gpu" is the first of cuda, vulkan that works. A missing GPU
+    backend is an error (Taichi itself may crash or silently fall back to the CPU)."""
+    from taichi.lang.misc import is_arch_supported
+
+    if arch not in ARCHS:
+        raise ArchError(f"arch {arch!r}: use one of {sorted(ARCHS)}")
+    if arch == "cpu":
+        return arch
+    for name in (("cuda", "vulkan") if arch == "gpu" else (arch,)):
+        if is_arch_supported(getattr(ti, name)):
+            return name
+    raise ArchError(f"arch {arch!r} is not available here (no CUDA or Vulkan backend found); "
+                    f"fix: use --arch cpu, or install a GPU driver")
+
+
 def init_taichi(arch: str = "cpu", precision: str = "f32"):
     """(Re)initialise Taichi for an arch and precision, only when they change."""
+    arch = resolve_arch(arch)
     key = (arch, precision)
     if _runtime["key"] == key:
         return
-    if arch not in ARCHS:
-        raise ValueError(f"arch {arch!r}: use one of {sorted(ARCHS)}")
     fp = ti.f32 if precision == "f32" else ti.f64
     # fast_math off: IEEE arithmetic, so the serial and the parallel kernels (chosen by N) give
     # bit-identical results; it costs about 5 % (benchmarks/NOTES.md)
@@ -95,9 +114,9 @@ class Simulation:
         """serial: run many steps per launch with serial loops (True), one parallel launch per
         step (False), or choose by particle count (None: serial below SERIAL_BELOW, on the CPU)."""
         self.scene = scene
-        self.arch = arch
+        self.arch = resolve_arch(arch)  # the backend that runs ("gpu" resolved to cuda or vulkan)
         self.precision = precision or scene.simulation.precision
-        init_taichi(arch, self.precision)
+        init_taichi(self.arch, self.precision)
         self.bodies = b = builder.build(scene)
         self.dt = builder.resolve_dt(scene, b, None)  # s; phases may change it
         self.time = 0.0  # s
@@ -127,7 +146,7 @@ class Simulation:
             friction=fx.friction and c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator,
             bond_kn=builder.default_bond_stiffness(scene, b) if use_bonds else 0.0, bond_shear_ratio=bond_ratio,
             bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0,
-            serial=(n < SERIAL_BELOW and arch == "cpu") if serial is None else serial,
+            serial=(n < SERIAL_BELOW and self.arch == "cpu") if serial is None else serial,
             uniform=_uniform_constants(b, c))
         self._allocate(self.config)
         self._upload_bodies()

@@ -147,13 +147,14 @@ def test_rigid_rotation_of_a_touching_pair_gives_almost_no_shear(precision):
     omega, ov = 5.0, 1e-7
     a = (2 * R - ov) / 2
     sc = scene([{"x": -a, "y": 0.0, "vy": -a * omega, "omega": omega},
-                {"x": a, "y": 0.0, "vy": a * omega, "omega": omega}], precision="f64", dt=DT,
+                {"x": a, "y": 0.0, "vy": a * omega, "omega": omega}], precision=precision, dt=DT,
                contact={"normal": "hertz", "damping": "none", "friction": 1.0})
     sim = td.Simulation(sc)
     sim.step(1)
     c = sim.contacts()
     K_s = mindlin() * 2 * e_star_pair() * math.sqrt(R / 2 * ov)
-    assert abs(c["shear_force"][0]) == pytest.approx(K_s * omega * ov * DT, rel=1e-6)
+    # f32: the overlap of 1e-7 m is rsum - dist at 4 mm, about 1 % of an f32 ulp's worth
+    assert abs(c["shear_force"][0]) == pytest.approx(K_s * omega * ov * DT, rel=1e-6 if precision == "f64" else 3e-2)
 
 
 @pytest.mark.parametrize("model", ["linear", "hertz"])
@@ -185,3 +186,18 @@ def test_walls_use_the_same_law_with_a_rigid_partner(precision):
     E = 4.0e6 / (1 - 0.28**2)
     assert c["j"].tolist() == [-1]
     assert c["normal_force"][0] == pytest.approx(4 / 3 * E * math.sqrt(R) * ov**1.5, rel=rtol(precision))
+
+
+def test_an_opening_contact_forgets_its_history(precision):
+    """Pressed, sliding, then pulled apart: while touching the springs carry history; once the
+    overlap is gone (the pair still in each other's neighbour list) e_n and e_s are zero."""
+    sim, c = head_on(precision, {"normal": "paper", "friction": 0.5}, u=0.02, ut=0.01)
+    sim.step(20)
+    f = sim.fields.read(["c_touch", "c_en", "c_es"])
+    assert f["c_touch"][0, 0] == 1 and f["c_en"][0, 0] > 0.0 and f["c_es"][0, 0] != 0.0
+    sim.fields.write({"v": np.array([[-0.02, 0.0], [0.02, 0.0]])})  # now pull apart
+    sim.step(2000)  # 8e-5 m apart against about 2e-5 m of overlap: open
+    f = sim.fields.read(["nb_count", "c_touch", "c_en", "c_es"])
+    assert f["nb_count"][0] == 1  # still listed (within the skin)
+    assert (f["c_touch"][0, 0], f["c_en"][0, 0], f["c_es"][0, 0]) == (0, 0.0, 0.0)
+    assert len(sim.contacts()["i"]) == 0

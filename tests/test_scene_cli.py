@@ -151,3 +151,25 @@ def test_api_run_writes_outputs_by_default(tmp_path, monkeypatch):
     written = json.loads((tmp_path / "outputs" / "tiny" / "summary.json").read_text())
     assert written["steps"] == summary["steps"] == 200
     assert (tmp_path / "outputs" / "tiny" / "final.npz").exists()
+
+
+def test_more_bad_input_is_one_line(tmp_path, capsys):
+    neg_seed = write(tmp_path, GOOD.replace("dt = 1e-5", "dt = 1e-5\nseed = -1"), "seed.toml")
+    assert main(["check", str(neg_seed)]) == 2
+    gen = GOOD.split("[[particles]]")[0] + """
+[[generators]]
+count = 4
+radius = 0.002
+material = "soil"
+region = [[0.0, 0.0], [0.04, 0.04]]
+jitter = 5.0
+"""
+    assert main(["check", str(write(tmp_path, gen, "jitter.toml"))]) == 2
+    good = write(tmp_path, GOOD)
+    assert main(["check", str(good), "--set", "simulation.dt.x=1"]) == 2
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    assert main(["run", str(good), "--out", str(blocker / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 4 and all(line.startswith("taichidem: error:") for line in err)
+    assert "seed" in err[0] and "jitter" in err[1] and "is a value" in err[2] and "--out" in err[3]
