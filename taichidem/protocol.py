@@ -92,7 +92,7 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
         "coordination_number": float(2 * pp.sum() / n) if n else 0.0,
         "mean_normal_force_N": float(fn.mean()) if len(fn) else 0.0,
         "max_normal_force_N": float(fn.max()) if len(fn) else 0.0,
-        "kinetic_energy_J": sim.kinetic_energy(), "max_speed_m_s": float(speed.max()),
+        "kinetic_energy_J": sim.kinetic_energy(s), "max_speed_m_s": float(speed.max()),
         "moving_particles": int((~rest).sum()), "slot_regrows": sim.regrows,
         "particles_outside_domain": int(outside_domain(sim, x)),
     }
@@ -152,7 +152,7 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
         pmax = pmin = psum = float("nan")
         if probe is not None:
             pmax, pmin, psum = probe_forces(c, probe)
-        history.append([sim.time, phase_name, sim.kinetic_energy(), int((~c["bonded"]).sum()),
+        history.append([sim.time, phase_name, sim.kinetic_energy(s), int((~c["bonded"]).sum()),
                         int((c["bonded"] & (c["normal_force"] < -tension_floor)).sum()),
                         float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum])
 
@@ -185,7 +185,9 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
                     raise FloatingPointError(f"{scene.name}: the state is not finite at t = {sim.time:.6g} s "
                                              f"(step {sim.steps}); lower dt or check the initial overlaps")
             if ph.until == "rest" and done % every_rest == 0:
-                if np.linalg.norm(sim.state()["v"], axis=1).max() < ph.rest_speed:
+                just_recorded = history[-1][0] == sim.time  # its max speed is this state's
+                vmax = history[-1][5] if just_recorded else np.linalg.norm(sim.state()["v"], axis=1).max()
+                if vmax < ph.rest_speed:
                     break
         if history[-1][0] != sim.time:
             record(ph.name)  # every phase's last row is its end state

@@ -280,9 +280,9 @@ class Simulation:
         """Fields as float64 (ints stay ints) numpy arrays."""
         return {k: (a.astype(np.float64) if a.dtype.kind == "f" else a) for k, a in self.fields.read(names).items()}
 
-    def kinetic_energy(self) -> float:
-        """Translational + rotational kinetic energy, J."""
-        s = self.state()
+    def kinetic_energy(self, state: dict | None = None) -> float:
+        """Translational + rotational kinetic energy, J (of `state`, default the current one)."""
+        s = self.state() if state is None else state
         return float(0.5 * np.sum(s["mass"] * np.sum(s["v"] ** 2, axis=1))
                      + 0.5 * np.sum(self.bodies.inertia * s["omega"] ** 2))
 
