@@ -3,14 +3,26 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench install clean
+.PHONY: demo test bench install vulkan clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-install: $(BIN)/python
+install: $(BIN)/python vulkan
 	$(BIN)/pip install -q -e .
+
+# Rendering (Taichi GGUI) needs a Vulkan driver. Without a GPU, Mesa's lavapipe gives one on the CPU:
+# installed here when no Vulkan driver is registered (needs root or sudo and apt-get; otherwise a
+# note, and runs with rendering on stop at start with a one-line error saying the same).
+vulkan:
+	@if ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1 || ls /etc/vulkan/icd.d/*.json >/dev/null 2>&1; then :; \
+	elif command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+	  echo "installing Mesa's Vulkan driver (mesa-vulkan-drivers) for offscreen rendering"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null; \
+	elif command -v apt-get >/dev/null && command -v sudo >/dev/null; then \
+	  sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null; \
+	else echo "note: no Vulkan driver and no apt-get: rendering is unavailable (install a Vulkan driver)"; fi
 
 # the paper's two cases (spheres, then clusters), through the paper's protocol
 demo: install
@@ -18,7 +30,7 @@ demo: install
 	$(BIN)/taichidem run scenes/case2_clusters.toml
 	$(BIN)/taichidem compare outputs/case1_spheres outputs/case2_clusters
 
-test: $(BIN)/python
+test: $(BIN)/python vulkan
 	$(BIN)/pip install -q -e ".[test]"
 	$(BIN)/python -m pytest
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from . import builder
 from .scene import Scene, SceneError, load_scene
+from .render import RenderError, check_vulkan
 from .simulation import ArchError
 
 EXIT_BAD_INPUT = 2
@@ -38,6 +39,8 @@ def _parser():
             s.add_argument("--out", help="output folder (default outputs/<scene name>)")
             s.add_argument("--arch", default="cpu", choices=["cpu", "gpu", "cuda", "vulkan"])
             s.add_argument("--quiet", action="store_true", help="no progress bar")
+            s.add_argument("--render", action=argparse.BooleanOptionalAction, default=None,
+                           help="draw the movies and stills (default: the scene's [output] render)")
     c = sub.add_parser("compare", help="compare two runs side by side (the paper's Case1 | Case2)")
     c.add_argument("run_a", help="output folder of a run (with summary.json)")
     c.add_argument("run_b")
@@ -87,16 +90,19 @@ def cmd_run(args) -> int:
     from .simulation import Simulation, resolve_arch
 
     resolve_arch(args.arch)  # before the output folder is made
+    render = scene.output.render if args.render is None else args.render
+    if render:
+        check_vulkan()
     out = Path(args.out) if args.out else Path("outputs") / scene.name
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise SceneError(str(out), "--out", f"cannot be made a folder ({e.strerror})", "give a folder path") from None
     sim = Simulation(scene, arch=args.arch)
-    summary = sim.run(out, progress=not args.quiet)
+    summary = sim.run(out, progress=not args.quiet, render=render)
     keys = ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
             "initial_height_m", "final_height_m", "runout_m", "runout_p95_m", "runout_front_m",
-            "coordination_number", "max_normal_force_N")
+            "coordination_number", "max_normal_force_N", "frames", "render_time_s")
     print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
     print(f"outputs in {out}/")
     return 0
@@ -133,12 +139,19 @@ def cmd_compare(args) -> int:
             runs.append(json.loads(path.read_text()))
         except (OSError, ValueError) as e:
             raise SceneError(str(path), "<file>", f"cannot be read ({e})", "run the scene first: taichidem run SCENE")
-    text, _ = compare_runs(runs[0], runs[1], Path(args.run_a).name, Path(args.run_b).name)
+    labels = [Path(args.run_a).name, Path(args.run_b).name]
+    text, _ = compare_runs(runs[0], runs[1], *labels)
     print(text)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "comparison.md").write_text(text)
     print(f"written {out / 'comparison.md'}")
+    from .media import compare_figures
+
+    for path, what in compare_figures([args.run_a, args.run_b], labels, out,
+                                      fps=runs[0].get("fps", 50.0), movie_fps=runs[0].get("movie_fps", 25.0),
+                                      start_times=[r.get("initial_time_s", 0.0) for r in runs]):
+        print(f"written {path}: {what}" if path else f"skipped {what}")
     return 0
 
 
@@ -152,7 +165,7 @@ def main(argv=None) -> int:
     except SceneError as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except ArchError as e:
+    except (ArchError, RenderError) as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except FloatingPointError as e:  # the run blew up: say where, no traceback

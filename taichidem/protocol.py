@@ -105,7 +105,7 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
             "runout_m": float(beyond[rest].max()) if rest.any() else 0.0,
             "runout_front_m": float(beyond.max()),  # the farthest particle, moving or not
             "runout_p95_m": float(np.percentile(beyond, 95)),  # 95 % of the particles lie within
-            "initial_height_m": initial["height_m"],
+            "initial_height_m": initial["height_m"], "initial_time_s": initial["time_s"],
                     "initial_left_m": left, "initial_right_m": right, "probe_particle": initial["probe"]})
     return out
 
@@ -115,13 +115,32 @@ def outside_domain(sim, x):
     return np.sum((x[:, 0] < x0) | (x[:, 0] > x1) | (x[:, 1] < y0) | (x[:, 1] > y1))
 
 
-def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
+def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None = None) -> dict:
+    """render: draw movies and stills (None: the scene's [output] render); needs out_dir."""
     scene = sim.scene
     phases = scene.phases or (_default_phase(scene),)
     out = Path(out_dir) if out_dir is not None else None
+    render = scene.output.render if render is None else render
+    if render:
+        from .render import check_vulkan
+
+        check_vulkan()  # before anything is written
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     wall0 = _time.perf_counter()
+    rec = None
+    if render and out is not None:
+        from .render import Recorder
+
+        rec = Recorder(sim, out, scene.output)
+    try:
+        return _run_phases(sim, scene, phases, out, progress, rec, wall0)
+    finally:
+        if rec is not None:
+            rec.close()  # the movies stay playable up to the last frame, whatever happened
+
+
+def _run_phases(sim, scene, phases, out, progress, rec, wall0) -> dict:
     init_at = initial_phase_index(scene) if scene.phases else -1
     initial = None
     history = []
@@ -142,6 +161,12 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
         initial = {"left_m": left, "right_m": right, "height_m": height, "probe": probe, "time_s": sim.time}
         if out is not None:
             sim.save(out / "initial.npz", extra={"initial": initial})
+        if rec is not None:
+            if scene.output.render_from == "initial":
+                rec.renderer.set_layers(st)  # the bands of the initial state (paper's figures)
+            rec.still("initial.png")
+            if not rec.active:
+                rec.start()
 
     # a bond counts as in tension beyond 0.1 % of a particle's weight, not at rounding noise
     tension_floor = 1e-3 * float(sim.bodies.mass.mean()) * max(abs(scene.simulation.gravity[1]), 1e-12)
@@ -156,6 +181,8 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
                         int((c["bonded"] & (c["normal_force"] < -tension_floor)).sum()),
                         float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum])
 
+    if rec is not None and scene.output.render_from == "start":
+        rec.start()
     if init_at == -1:
         mark_initial()
     rest_speed = phases[-1].rest_speed
@@ -175,7 +202,11 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
         while done < total:
             # step to the next history row or rest check, whichever comes first
             nxt = min(total, (done // every_hist + 1) * every_hist, (done // every_rest + 1) * every_rest)
+            if rec is not None and rec.active:
+                nxt = min(nxt, done + rec.steps_to_next(sim.dt))
             sim.step(nxt - done)
+            if rec is not None:
+                rec.maybe_frame()
             if bar is not None:
                 bar.update(nxt * sim.dt - done * sim.dt)
             done = nxt
@@ -198,6 +229,12 @@ def run_protocol(sim, out_dir=None, progress: bool = False) -> dict:
     if bar is not None:
         bar.close()
     summary = summarize(sim, initial, rest_speed)
+    if rec is not None:
+        rec.still("final.png")
+        rec.still("skeleton.png", "skeleton")
+        summary["frames"] = rec.frames
+        summary["fps"], summary["movie_fps"] = scene.output.fps, scene.output.movie_fps
+        summary["render_time_s"] = rec.render_time_s  # included in wall_time_s (but closing the movies)
     summary["wall_time_s"] = _time.perf_counter() - wall0
     summary["step_wall_time_s"] = sim.step_wall_s
     summary["particle_steps_per_s"] = sim.config.n * sim.steps / sim.step_wall_s if sim.step_wall_s else 0.0

@@ -123,10 +123,35 @@ class EffectsSection:
 class OutputSection:
     history_interval: float = 1e-3  # s of simulated time between history.csv rows
     rest_check_interval: float = 5e-3  # s between "at rest" checks
-    fps: float = 50.0  # frames per simulated second (the renderer's)
+    # rendering (GGUI, offscreen; needs Vulkan): collapse.mp4, skeleton.mp4, PNG frames and stills
+    render: bool = False
+    fps: float = 50.0  # frames per simulated second
+    movie_fps: float = 25.0  # frames per second of playback (fps / movie_fps = slow motion)
+    render_from: Literal["initial", "start"] = "initial"  # frames from the initial state on, or all
+    view: Optional[tuple[Vec2, Vec2]] = None  # [[x0, y0], [x1, y1]] m, the fixed camera; default the domain
+    width_px: int = 1280  # frame width; the height follows the view (both rounded to 16 px)
+    color_by: Literal["layer", "cluster", "speed", "material"] = "layer"
+    layers: int = 8  # horizontal bands of the initial state, for color_by = "layer"
+    speed_scale: float = 1.0  # m/s at the top of the colour map, for color_by = "speed"
+    skeleton: bool = True  # also skeleton.mp4 (contact force network)
+    skeleton_bonds: bool = True  # draw the bonds inside clusters in the skeleton
+    skeleton_over_particles: bool = False  # the skeleton over pale particles instead of alone
+    force_scale: Optional[float] = None  # N, the unit of the skeleton's width classes; default m g
+    frames: bool = True  # keep every frame as PNG under frames/
 
     def _check(self, err):
-        _positive(err, self, "history_interval", "rest_check_interval", "fps")
+        _positive(err, self, "history_interval", "rest_check_interval", "fps", "movie_fps", "speed_scale")
+        if self.force_scale is not None:
+            _positive(err, self, "force_scale")
+        if not 64 <= self.width_px <= 8192:
+            err("width_px", f"must be in [64, 8192] (got {self.width_px})", "use e.g. 1280")
+        if self.layers < 1:
+            err("layers", f"must be >= 1 (got {self.layers})", "use e.g. 8")
+        if self.view is not None:
+            (x0, y0), (x1, y1) = self.view
+            if not (x1 > x0 and y1 > y0):
+                err("view", f"must be [[x0, y0], [x1, y1]] with x1 > x0, y1 > y0 (got {self.view})",
+                    "give the rectangle to film, in m")
 
 
 @dataclass(frozen=True)

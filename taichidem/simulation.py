@@ -314,10 +314,11 @@ class Simulation:
         return sim
 
     # ---------------------------------------------------------------- the protocol
-    def run(self, out_dir=None, progress: bool = False) -> dict:
+    def run(self, out_dir=None, progress: bool = False, render: bool | None = None) -> dict:
         """Run the scene's phases, writing summary.json, history.csv, initial.npz and final.npz to
-        out_dir (default outputs/<scene name>); returns the summary."""
+        out_dir (default outputs/<scene name>), and with render (default the scene's [output]
+        render) the movies and stills; returns the summary."""
         from .protocol import run_protocol
 
         return run_protocol(self, Path("outputs") / self.scene.name if out_dir is None else out_dir,
-                            progress=progress)
+                            progress=progress, render=render)

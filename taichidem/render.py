@@ -1,0 +1,465 @@
+"""Offscreen rendering with Taichi's GGUI, straight from the live simulation fields.
+
+An observer: it reads the simulation's fields (positions, radii, velocities, contact slots,
+bonds, walls) inside its own small kernels and never writes them. Two kinds of frame:
+
+- particles: disks coloured by initial layer (horizontal bands, the paper's figures), by
+  cluster, by speed or by material. Every disk gets a dark rim, and the bonded members of one
+  cluster are joined by a neck in the grain's colour drawn over the rims, so a cluster reads as
+  one grain with one outline. Walls that are on are drawn as thick lines.
+- skeleton (the paper's fig 4.5): a line between the centres of every two touching particles,
+  its width growing with the normal force in a few classes (one GGUI `lines` call has one width),
+  compression and tension in distinct colours, bonds in their own colours.
+
+The camera is fixed (`view`, default the domain), so a movie does not jump. Canvas coordinates are
+the view mapped to [0, 1]^2 with y up; GGUI radii and widths are fractions of the frame height.
+The frame that comes back is uint8 RGB, top row first, with the simulated time and a scale bar
+stamped on it (Pillow).
+
+GGUI needs Vulkan; on a machine without a GPU, Mesa's lavapipe (Debian mesa-vulkan-drivers)
+provides it. `RenderError` says how to get it when it is missing.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import taichi as ti
+
+BACKGROUND = (1.0, 1.0, 1.0)
+RIM = (0.12, 0.12, 0.12)
+WALL = (0.25, 0.25, 0.25)
+PALE = (0.86, 0.86, 0.86)  # particles under a skeleton
+# skeleton colours
+COMPRESSION = (0.80, 0.10, 0.10)  # contact, pushing
+TENSION = (0.10, 0.30, 0.95)  # pulling (only bonds pull: contacts have a tension cut-off)
+BOND_COMPRESSION = (0.95, 0.62, 0.05)
+BOND_TENSION = (0.05, 0.70, 0.70)
+# force classes: edges in units of force_scale (default: one particle's weight m g); the
+# widths (px, at the reference particle size) of the classes below, between and above them
+FORCE_EDGES = (1.0, 3.0, 10.0)
+CLASS_WIDTH_PX = (1.0, 1.5, 2.5, 4.0)
+# initial layers: alternating earth colours, bottom band first
+LAYER_COLORS = ((0.80, 0.52, 0.25), (0.36, 0.55, 0.75), (0.93, 0.80, 0.45), (0.45, 0.65, 0.40),
+                (0.75, 0.40, 0.40), (0.60, 0.55, 0.75))
+QUALITATIVE = ((0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
+               (0.58, 0.40, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.50, 0.50, 0.50),
+               (0.74, 0.74, 0.13), (0.09, 0.75, 0.81))
+COLOR_MODES = ("layer", "cluster", "speed", "material")
+
+
+class RenderError(RuntimeError):
+    """Rendering was asked for but cannot run here (no Vulkan)."""
+
+
+VULKAN_FIX = ("install Mesa's Vulkan driver (Debian/Ubuntu: apt-get update && apt-get install -y "
+              "mesa-vulkan-drivers; `make` does this), or run without rendering: --no-render or "
+              "[output] render = false")
+
+
+def frame_size(view, width_px: int):
+    """(width, height) in px, both multiples of 16 (what video codecs want), and the view with its
+    height adjusted (from its bottom) so that a pixel is square."""
+    (x0, y0), (x1, y1) = view
+    w = max(16, 16 * round(width_px / 16))
+    h = max(16, 16 * round(w * (y1 - y0) / (x1 - x0) / 16))
+    return (w, h), ((x0, y0), (x1, y0 + (x1 - x0) * h / w))
+
+
+def layer_colors(state, layers: int) -> np.ndarray:
+    """(N, 3) colours of `layers` horizontal bands of equal height over the mass in `state`; a
+    cluster takes the band of its centroid, so a grain is one colour."""
+    y = _grain_mean(state["x"][:, 1], state["cluster"])
+    lo, hi = float((state["x"][:, 1] - state["radius"]).min()), float((state["x"][:, 1] + state["radius"]).max())
+    band = np.clip(((y - lo) / max(hi - lo, 1e-300) * layers).astype(int), 0, layers - 1)
+    return np.array(LAYER_COLORS, dtype=np.float32)[band % len(LAYER_COLORS)]
+
+
+def grain_colors(cluster: np.ndarray) -> np.ndarray:
+    """(N, 3): one colour per grain (cluster, or lone particle), neighbours in id differing."""
+    gid = np.where(cluster >= 0, cluster, cluster.max(initial=-1) + 1 + np.arange(len(cluster)))
+    return np.array(QUALITATIVE, dtype=np.float32)[(gid * 7) % len(QUALITATIVE)]
+
+
+def _grain_mean(values, cluster):
+    out = values.astype(np.float64).copy()
+    c = cluster >= 0
+    if c.any():
+        ids, inv = np.unique(cluster[c], return_inverse=True)
+        out[c] = (np.bincount(inv, values[c]) / np.bincount(inv))[inv]
+    return out
+
+
+def nice_length(target: float) -> float:
+    """1, 2 or 5 x 10^k: the scale bar's length (m) nearest below target."""
+    k = math.floor(math.log10(target))
+    for m in (5, 2, 1):
+        if m * 10**k <= target:
+            return m * 10**k
+    return 10**k
+
+
+class Renderer:
+    """Draws frames of a live Simulation offscreen. One window per process (GGUI): `close()` it
+    before making another.
+
+    view: ((x0, y0), (x1, y1)) m, the fixed camera; width_px: frame width; color_by: one of
+    COLOR_MODES; layers: bands for "layer"; speed_scale_m_s: the speed at the top of the colour
+    map; force_scale_N: the unit of the skeleton's force classes (default a particle's weight);
+    show: a visible window (needs a display) instead of an offscreen one.
+    """
+
+    def __init__(self, sim, view=None, width_px: int = 1280, color_by: str = "layer", layers: int = 8,
+                 speed_scale_m_s: float = 1.0, force_scale_N: float | None = None, show: bool = False):
+        if color_by not in COLOR_MODES:
+            raise ValueError(f"color_by {color_by!r}: use one of {COLOR_MODES}")
+        self.sim = sim
+        b = sim.bodies
+        view = view or (tuple(sim.scene.domain.min), tuple(sim.scene.domain.max))
+        self.size, self.view = frame_size(view, width_px)
+        self.color_by = color_by
+        self.layers = layers
+        self.speed_scale = float(speed_scale_m_s)
+        g = abs(sim.scene.simulation.gravity[1]) or 9.81
+        self.force_scale = float(force_scale_N) if force_scale_N else float(b.mass.mean()) * g
+        self.tension_floor = 1e-3 * self.force_scale  # below this a bond is neither (rounding noise)
+        (x0, _), (x1, _) = self.view
+        self.px_per_m = self.size[0] / (x1 - x0)
+        d_px = 2 * float(b.radius.mean()) * self.px_per_m
+        self.class_width = [w * max(1.0, d_px / 8.0) / self.size[1] for w in CLASS_WIDTH_PX]
+        self.neck_width = 1.4 * float(b.radius.min()) * self.px_per_m / self.size[1]
+        self.rim = min(max(0.12 * d_px / 2, 0.6), 2.0) / self.size[1]  # rim thickness, a fraction of height
+        self.wall_width = 3.0 / self.size[1]
+        try:
+            self.window = ti.ui.Window("taichidem", self.size, show_window=show, vsync=False)
+        except RuntimeError as e:
+            raise RenderError(f"rendering needs Vulkan ({e}); fix: {VULKAN_FIX}") from None
+        self.canvas = self.window.get_canvas()
+        n = b.n
+        fb = ti.FieldsBuilder()
+        vec2, vec3 = ti.types.vector(2, ti.f32), ti.types.vector(3, ti.f32)
+        self.center, self.base, self.color = ti.Vector.field(2, ti.f32), ti.Vector.field(3, ti.f32), ti.Vector.field(3, ti.f32)
+        self.outer, self.inner = ti.field(ti.f32), ti.field(ti.f32)
+        for fld in (self.center, self.base, self.color, self.outer, self.inner):
+            fb.dense(ti.i, n).place(fld)
+        self.lut = ti.Vector.field(3, ti.f32)
+        fb.dense(ti.i, 256).place(self.lut)
+        nb = max(len(b.bonds), 1)
+        self.bond_pair = ti.Vector.field(2, ti.i32)
+        fb.dense(ti.i, nb).place(self.bond_pair)
+        self.neck, self.neck_color = ti.Vector.field(2, ti.f32), ti.Vector.field(3, ti.f32)
+        fb.dense(ti.i, 2 * nb).place(self.neck, self.neck_color)
+        nw = max(len(b.wall_names), 1)
+        self.wall_verts = ti.Vector.field(2, ti.f32)
+        fb.dense(ti.i, 2 * nw).place(self.wall_verts)
+        # skeleton lines, one buffer per width class; room for 3 lines per particle (a 2D packing
+        # has at most about 3 contacts per particle) plus the bonds, regrown if ever short
+        self.capacity = 3 * n + len(b.bonds) + 16
+        self.seg = [ti.Vector.field(2, ti.f32) for _ in CLASS_WIDTH_PX]
+        self.seg_color = [ti.Vector.field(3, ti.f32) for _ in CLASS_WIDTH_PX]
+        for s, c in zip(self.seg, self.seg_color):
+            fb.dense(ti.i, 2 * self.capacity).place(s, c)
+        self.seg_count = ti.field(ti.i32)
+        fb.dense(ti.i, len(CLASS_WIDTH_PX)).place(self.seg_count)
+        self._tree = fb.finalize()
+        import matplotlib
+
+        self.lut.from_numpy(matplotlib.colormaps["viridis"](np.linspace(0, 1, 256))[:, :3].astype(np.float32))
+        if len(b.bonds):
+            self.bond_pair.from_numpy(b.bonds.astype(np.int32))
+        self._kernels_for = None
+        self.set_layers(sim.state())
+        self._font = None
+
+    # ------------------------------------------------------------------ colours
+    def set_layers(self, state):
+        """Fix the particles' base colours from `state` (the initial state, for layers)."""
+        b = self.sim.bodies
+        if self.color_by == "layer":
+            c = layer_colors(state, self.layers)
+        elif self.color_by == "material":
+            c = np.array(QUALITATIVE, dtype=np.float32)[b.material % len(QUALITATIVE)]
+        else:  # cluster; speed uses the colour map, with the grains' colours unused
+            c = grain_colors(b.cluster)
+        self.base.from_numpy(c.astype(np.float32))
+
+    # ------------------------------------------------------------------ kernels
+    def _kernels(self):
+        """Kernels closed over the simulation's current fields (rebuilt if it regrew them)."""
+        f = self.sim.fields
+        if self._kernels_for is f:
+            return self._k
+        cfg = self.sim.config
+        n, nbond = cfg.n, len(self.sim.bodies.bonds)
+        (x0, y0), (x1, y1) = self.view
+        sx, sy, inv_h = 1.0 / (x1 - x0), 1.0 / (y1 - y0), 1.0 / (y1 - y0)
+        rim, speed_mode = self.rim, self.color_by == "speed"
+        K, cap = len(CLASS_WIDTH_PX), self.capacity
+        seg, seg_color, count = self.seg, self.seg_color, self.seg_count
+        center, base, color, outer, inner = self.center, self.base, self.color, self.outer, self.inner
+        lut, bond_pair, neck, neck_color = self.lut, self.bond_pair, self.neck, self.neck_color
+        edges = FORCE_EDGES
+
+        @ti.kernel
+        def particles(speed_scale: ti.f32, pale: ti.i32):
+            for i in range(n):
+                p = f.x[i]
+                center[i] = ti.Vector([ti.cast((p[0] - x0) * sx, ti.f32), ti.cast((p[1] - y0) * sy, ti.f32)])
+                R = ti.cast(f.radius[i] * inv_h, ti.f32)
+                outer[i] = R
+                inner[i] = ti.max(R - rim, 0.5 * R)
+                c = base[i]
+                if ti.static(speed_mode):
+                    s = ti.min(ti.cast(f.v[i].norm(), ti.f32) / speed_scale, 1.0)
+                    c = lut[ti.cast(s * 255.0, ti.i32)]
+                if pale:
+                    c = ti.Vector(PALE, dt=ti.f32)
+                color[i] = c
+            for k in range(nbond):
+                i, j = bond_pair[k][0], bond_pair[k][1]
+                neck[2 * k], neck[2 * k + 1] = center[i], center[j]
+                neck_color[2 * k], neck_color[2 * k + 1] = color[i], color[j]
+
+        @ti.func
+        def add_line(i, j, fn, force_scale, tension_floor, bonded):
+            # a bond is drawn thin whatever its force (its colour says pull or push), so that the
+            # contact force network between grains stands out, as in the paper's fig 4.5
+            a = ti.abs(fn) / force_scale
+            cls = 0
+            for e in ti.static(range(K - 1)):
+                if a >= edges[e] and not bonded:
+                    cls = e + 1
+            c = ti.Vector(COMPRESSION, dt=ti.f32)
+            if bonded:
+                c = ti.Vector(BOND_COMPRESSION, dt=ti.f32)
+                if fn < -tension_floor:
+                    c = ti.Vector(BOND_TENSION, dt=ti.f32)
+            elif fn < -tension_floor:
+                c = ti.Vector(TENSION, dt=ti.f32)
+            for k in ti.static(range(K)):
+                if cls == k:
+                    m = count[k]
+                    if m < cap:
+                        seg[k][2 * m], seg[k][2 * m + 1] = center[i], center[j]
+                        seg_color[k][2 * m], seg_color[k][2 * m + 1] = c, c
+                    count[k] = m + 1
+
+        @ti.kernel
+        def skeleton(force_scale: ti.f32, tension_floor: ti.f32, bonds: ti.i32):
+            for k in ti.static(range(K)):
+                count[k] = 0
+            ti.loop_config(serialize=True)  # a fixed drawing order: the same frame, run after run
+            for i in range(n):
+                for s in range(f.nb_count[i]):
+                    j = f.nb_j[i, s]
+                    if j > i and f.c_touch[i, s] != 0:  # each particle pair once, walls (j < 0) not
+                        add_line(i, j, ti.cast(f.c_fn[i, s], ti.f32), force_scale, tension_floor, False)
+                if ti.static(cfg.bonds):
+                    if bonds:
+                        for s in range(f.b_count[i]):
+                            j = f.b_j[i, s]
+                            if j > i:
+                                add_line(i, j, ti.cast(f.b_fn[i, s], ti.f32), force_scale, tension_floor, True)
+            for k in ti.static(range(K)):  # the unused tail off-screen
+                for e in range(2 * ti.min(count[k], cap), 2 * cap):
+                    seg[k][e] = ti.Vector([-1.0, -1.0])
+
+        self._k = (particles, skeleton)
+        self._kernels_for = f
+        return self._k
+
+    # ------------------------------------------------------------------ frames
+    def frame(self, kind: str = "particles", skeleton_over_particles: bool = False, bonds: bool = True,
+              label: str = "") -> np.ndarray:
+        """Draw one frame of the current state; returns uint8 (H, W, 3), top row first.
+        kind: "particles" or "skeleton"."""
+        particles, skeleton = self._kernels()
+        sim, cv = self.sim, self.canvas
+        is_skel = kind == "skeleton"
+        cv.set_background_color(BACKGROUND)
+        particles(self.speed_scale, int(is_skel))
+        self._walls()
+        if not is_skel or skeleton_over_particles:
+            if not is_skel:
+                cv.circles(self.center, radius=0.0, per_vertex_radius=self.outer, color=RIM)
+            if len(sim.bodies.bonds):
+                cv.lines(self.neck, self.neck_width, per_vertex_color=self.neck_color)
+            cv.circles(self.center, radius=0.0, per_vertex_radius=self.inner if not is_skel else self.outer,
+                       per_vertex_color=self.color)
+        if is_skel:
+            while True:
+                skeleton(self.force_scale, self.tension_floor, int(bonds))
+                need = int(self.seg_count.to_numpy().max())
+                if need <= self.capacity:
+                    break
+                self._grow(need)
+                particles, skeleton = self._kernels()
+                particles(self.speed_scale, 1)
+            for k, w in enumerate(self.class_width):
+                cv.lines(self.seg[k], w, per_vertex_color=self.seg_color[k])
+        if self._n_walls:
+            cv.lines(self.wall_verts, self.wall_width, color=WALL)
+        img = self.window.get_image_buffer_as_numpy()
+        rgb = np.flipud(np.transpose(img[:, :, :3], (1, 0, 2)))
+        rgb = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        return self._stamp(rgb, label, legend=is_skel)
+
+    def _grow(self, need: int):
+        """More room for skeleton lines: a new buffer set (rare: only past 3 contacts/particle)."""
+        fb = ti.FieldsBuilder()
+        self.capacity = 2 * need
+        self.seg = [ti.Vector.field(2, ti.f32) for _ in CLASS_WIDTH_PX]
+        self.seg_color = [ti.Vector.field(3, ti.f32) for _ in CLASS_WIDTH_PX]
+        for s, c in zip(self.seg, self.seg_color):
+            fb.dense(ti.i, 2 * self.capacity).place(s, c)
+        self._grown = fb.finalize()
+        self._kernels_for = None
+
+    def _walls(self):
+        """The walls that are on, as segments clipped to the view (canvas coordinates)."""
+        b, sim = self.sim.bodies, self.sim
+        on = sim.walls_on()
+        (x0, y0), (x1, y1) = self.view
+        verts = np.full((2 * max(len(b.wall_names), 1), 2), -1.0, dtype=np.float32)
+        self._n_walls = 0
+        for k, name in enumerate(b.wall_names):
+            if not on.get(name):
+                continue
+            p, nrm = b.wall_point[k], b.wall_normal[k] / np.linalg.norm(b.wall_normal[k])
+            t = np.array([-nrm[1], nrm[0]])
+            L = 2.0 * math.hypot(x1 - x0, y1 - y0) + np.linalg.norm(p - [x0, y0])
+            # pushed back by half a line width so the line lies outside the particles' half-plane
+            off = -nrm * 0.5 * self.wall_width * (y1 - y0)
+            for e, end in enumerate((p + off - L * t, p + off + L * t)):
+                verts[2 * k + e] = ((end[0] - x0) / (x1 - x0), (end[1] - y0) / (y1 - y0))
+            self._n_walls += 1
+        self.wall_verts.from_numpy(verts)
+
+    def _stamp(self, rgb, label: str, legend: bool) -> np.ndarray:
+        """Simulated time (top left), label (top right) and a scale bar (bottom right)."""
+        from PIL import Image, ImageDraw, ImageFont
+
+        if self._font is None:
+            size = max(10, min(18, self.size[1] // 14))
+            self._font = ImageFont.load_default(size=size)
+        im = Image.fromarray(rgb)
+        d = ImageDraw.Draw(im)
+        W, H = self.size
+        d.text((8, 5), f"t = {self.sim.time:.3f} s", fill=(0, 0, 0), font=self._font)
+        if label:
+            d.text((W - 8, 5), label, fill=(0, 0, 0), font=self._font, anchor="ra")
+        line = self._font.size + 4
+        length = nice_length(0.2 * W / self.px_per_m)
+        bar = length * self.px_per_m
+        xr, yt = W - 10, 5 + line + (line if label else 0)
+        d.rectangle([xr - bar, yt, xr, yt + 4], fill=(0, 0, 0))
+        d.text((xr - bar / 2, yt + 6), f"{length:g} m", fill=(0, 0, 0), font=self._font, anchor="ma")
+        if legend:
+            x, y = 8, 5 + line
+            for name, col in (("contact", COMPRESSION), ("bond, compression", BOND_COMPRESSION),
+                              ("bond, tension", BOND_TENSION)):
+                d.rectangle([x, y + 3, x + 14, y + 9], fill=tuple(int(255 * v) for v in col))
+                d.text((x + 18, y), name, fill=(0, 0, 0), font=self._font)
+                x += 30 + d.textlength(name, font=self._font)
+            edges = ", ".join(f"{e:g}" for e in FORCE_EDGES)
+            d.text((8, y + line), f"contact line width: |normal force| in classes [{edges}] x {self.force_scale:.2g} N",
+                   fill=(0, 0, 0), font=self._font)
+        return np.asarray(im)
+
+    def close(self):
+        if self.window is not None:
+            self.window.destroy()
+            self.window = None
+
+
+def check_vulkan():
+    """Raise RenderError (one line, with the fix) when GGUI cannot run here. Taichi's own probe
+    prints to the C-level stderr; that is silenced so the user sees only our line."""
+    import os
+
+    from taichi.lang.misc import is_arch_supported
+
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            ok = is_arch_supported(ti.vulkan)
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    if not ok:
+        raise RenderError(f"rendering needs Vulkan, and none was found; fix: {VULKAN_FIX}")
+
+
+class Recorder:
+    """What the protocol renders: `collapse.mp4` (+ `collapse.gif`, PNG frames) and `skeleton.mp4`,
+    a frame every 1/fps s of simulated time from `start()`, and stills (`initial.png`, ...).
+    `render_time_s` is the wall time spent drawing and writing pictures."""
+
+    def __init__(self, sim, out_dir, output):
+        import time
+
+        self._clock = time.perf_counter
+        t0 = self._clock()
+        check_vulkan()
+        self.sim, self.out, self.o = sim, Path(out_dir), output
+        self.renderer = Renderer(sim, view=output.view, width_px=output.width_px, color_by=output.color_by,
+                                 layers=output.layers, speed_scale_m_s=output.speed_scale,
+                                 force_scale_N=output.force_scale)
+        self.interval = 1.0 / output.fps  # s of simulated time between frames
+        self.sinks = None
+        self.next_time = None
+        self.frames = 0
+        self.render_time_s = self._clock() - t0
+
+    @property
+    def active(self) -> bool:
+        return self.sinks is not None
+
+    def start(self):
+        """Open the movies and draw the first frame (now)."""
+        from .media import FrameSink
+
+        t0 = self._clock()
+        o = self.o
+        self.sinks = {"particles": FrameSink(self.out, "collapse", o.movie_fps, o.frames, gif=True)}
+        if o.skeleton:
+            self.sinks["skeleton"] = FrameSink(self.out, "skeleton", o.movie_fps, o.frames)
+        self.render_time_s += self._clock() - t0
+        self.next_time = self.sim.time
+        self.maybe_frame()
+
+    def steps_to_next(self, dt: float) -> int:
+        """Steps of dt from now to the next frame (at least 1)."""
+        return max(1, math.ceil((self.next_time - self.sim.time) / dt - 1e-6))
+
+    def maybe_frame(self):
+        if not self.active or self.sim.time < self.next_time - 0.5 * self.sim.dt:
+            return
+        t0 = self._clock()
+        for kind, sink in self.sinks.items():
+            sink.add(self._draw(kind))
+        self.frames += 1
+        while self.next_time <= self.sim.time + 0.5 * self.sim.dt:
+            self.next_time += self.interval
+        self.render_time_s += self._clock() - t0
+
+    def still(self, name: str, kind: str = "particles"):
+        from .media import save_png
+
+        t0 = self._clock()
+        save_png(self.out / name, self._draw(kind))
+        self.render_time_s += self._clock() - t0
+
+    def _draw(self, kind):
+        return self.renderer.frame(kind, skeleton_over_particles=self.o.skeleton_over_particles,
+                                   bonds=self.o.skeleton_bonds, label=self.sim.scene.name)
+
+    def close(self):
+        t0 = self._clock()
+        try:
+            for sink in (self.sinks or {}).values():
+                sink.close()
+        finally:
+            self.renderer.close()
+            self.render_time_s += self._clock() - t0
