@@ -273,6 +273,14 @@ class Renderer:
               label: str = "") -> np.ndarray:
         """Draw one frame of the current state; returns uint8 (H, W, 3), top row first.
         kind: "particles" or "skeleton"."""
+        # GGUI's own staging kernels warn about f64 -> f32 on every compile when default_fp is f64
+        ti.set_logging_level(ti.ERROR)
+        try:
+            return self._frame(kind, skeleton_over_particles, bonds, label)
+        finally:
+            ti.set_logging_level(ti.WARN)
+
+    def _frame(self, kind, skeleton_over_particles, bonds, label):
         particles, skeleton = self._kernels()
         sim, cv = self.sim, self.canvas
         is_skel = kind == "skeleton"
