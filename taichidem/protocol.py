@@ -231,7 +231,7 @@ def _run_phases(sim, scene, phases, out, progress, rec, wall0) -> dict:
     summary = summarize(sim, initial, rest_speed)
     if rec is not None:
         rec.still("final.png")
-        rec.still("skeleton.png", "skeleton")
+        rec.skeleton_still()
         summary["frames"] = rec.frames
         summary["fps"], summary["movie_fps"] = scene.output.fps, scene.output.movie_fps
         summary["render_time_s"] = rec.render_time_s  # included in wall_time_s (but closing the movies)

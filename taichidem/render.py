@@ -123,13 +123,8 @@ class Renderer:
         g = abs(sim.scene.simulation.gravity[1]) or 9.81
         self.force_scale = float(force_scale_N) if force_scale_N else float(b.mass.mean()) * g
         self.tension_floor = 1e-3 * self.force_scale  # below this a bond is neither (rounding noise)
-        (x0, _), (x1, _) = self.view
-        self.px_per_m = self.size[0] / (x1 - x0)
-        d_px = 2 * float(b.radius.mean()) * self.px_per_m
-        self.class_width = [w * max(1.0, d_px / 8.0) / self.size[1] for w in CLASS_WIDTH_PX]
-        self.neck_width = 1.4 * float(b.radius.min()) * self.px_per_m / self.size[1]
-        self.rim = min(max(0.12 * d_px / 2, 0.6), 2.0) / self.size[1]  # rim thickness, a fraction of height
         self.wall_width = 3.0 / self.size[1]
+        self.set_view(self.view)
         try:
             self.window = ti.ui.Window("taichidem", self.size, show_window=show, vsync=False)
         except RuntimeError as e:
@@ -171,6 +166,31 @@ class Renderer:
         self.set_layers(sim.state())
         self._font = None
 
+    def set_view(self, view):
+        """Point the camera at view ((x0, y0), (x1, y1)) m; the frame size stays, so the view's
+        height is adjusted (from its bottom) to keep pixels square."""
+        (x0, y0), (x1, y1) = view
+        W, H = self.size
+        self.view = ((x0, y0), (x1, y0 + (x1 - x0) * H / W))
+        b = self.sim.bodies
+        self.px_per_m = W / (x1 - x0)
+        d_px = 2 * float(b.radius.mean()) * self.px_per_m  # a particle's diameter on screen
+        self.class_width = [w * max(1.0, d_px / 8.0) / H for w in CLASS_WIDTH_PX]
+        self.neck_width = 1.4 * float(b.radius.min()) * self.px_per_m / H
+        self.rim = min(max(0.12 * d_px / 2, 0.6), 2.0) / H  # rim thickness, a fraction of the height
+
+    def fit_view(self, state, margin: float = 0.6):
+        """A close-up of the mass in `state` at the frame's aspect: from just below its lowest
+        particle to (1 + margin) x its height (99.5th percentile of the tops, so that a few
+        grains in flight do not count), centred on its median x."""
+        x, R = state["x"], state["radius"]
+        bottom = float((x[:, 1] - R).min())
+        h = max(float(np.percentile(x[:, 1] + R, 99.5)) - bottom, 4 * float(R.max()))
+        y0, y1 = bottom - 0.15 * h, bottom + (1 + margin) * h
+        half = 0.5 * (y1 - y0) * self.size[0] / self.size[1]
+        xc = float(np.median(x[:, 0]))
+        return (xc - half, y0), (xc + half, y1)
+
     # ------------------------------------------------------------------ colours
     def set_layers(self, state):
         """Fix the particles' base colours from `state` (the initial state, for layers)."""
@@ -191,9 +211,7 @@ class Renderer:
             return self._k
         cfg = self.sim.config
         n, nbond = cfg.n, len(self.sim.bodies.bonds)
-        (x0, y0), (x1, y1) = self.view
-        sx, sy, inv_h = 1.0 / (x1 - x0), 1.0 / (y1 - y0), 1.0 / (y1 - y0)
-        rim, speed_mode = self.rim, self.color_by == "speed"
+        speed_mode = self.color_by == "speed"
         K, cap = len(CLASS_WIDTH_PX), self.capacity
         seg, seg_color, count = self.seg, self.seg_color, self.seg_count
         center, base, color, outer, inner = self.center, self.base, self.color, self.outer, self.inner
@@ -201,10 +219,12 @@ class Renderer:
         edges = FORCE_EDGES
 
         @ti.kernel
-        def particles(speed_scale: ti.f32, pale: ti.i32):
+        def particles(x0: ti.f64, y0: ti.f64, inv_w: ti.f64, inv_h: ti.f64, rim: ti.f32, speed_scale: ti.f32,
+                      pale: ti.i32):
+            # canvas coordinates: the view mapped to [0, 1]^2; radii are fractions of the height
             for i in range(n):
                 p = f.x[i]
-                center[i] = ti.Vector([ti.cast((p[0] - x0) * sx, ti.f32), ti.cast((p[1] - y0) * sy, ti.f32)])
+                center[i] = ti.Vector([ti.cast((p[0] - x0) * inv_w, ti.f32), ti.cast((p[1] - y0) * inv_h, ti.f32)])
                 R = ti.cast(f.radius[i] * inv_h, ti.f32)
                 outer[i] = R
                 inner[i] = ti.max(R - rim, 0.5 * R)
@@ -273,19 +293,31 @@ class Renderer:
               label: str = "") -> np.ndarray:
         """Draw one frame of the current state; returns uint8 (H, W, 3), top row first.
         kind: "particles" or "skeleton"."""
+        self.draw(kind, skeleton_over_particles, bonds)
+        return self.grab(label, legend=kind == "skeleton")
+
+    def draw(self, kind: str = "particles", skeleton_over_particles: bool = False, bonds: bool = True):
+        """Draw the current state onto the canvas (a live window then shows it)."""
         # GGUI's own staging kernels warn about f64 -> f32 on every compile when default_fp is f64
         ti.set_logging_level(ti.ERROR)
         try:
-            return self._frame(kind, skeleton_over_particles, bonds, label)
+            self._draw(kind == "skeleton", skeleton_over_particles, bonds)
         finally:
             ti.set_logging_level(ti.WARN)
 
-    def _frame(self, kind, skeleton_over_particles, bonds, label):
+    def grab(self, label: str = "", legend: bool = False) -> np.ndarray:
+        """The canvas as uint8 (H, W, 3), top row first, stamped with the clock and a scale bar."""
+        img = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, x along axis 0, y up
+        rgb = np.flipud(np.transpose(img[:, :, :3], (1, 0, 2)))
+        rgb = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        return self._stamp(rgb, label, legend)
+
+    def _draw(self, is_skel, skeleton_over_particles, bonds):
         particles, skeleton = self._kernels()
         sim, cv = self.sim, self.canvas
-        is_skel = kind == "skeleton"
+        (x0, y0), (x1, y1) = self.view
         cv.set_background_color(BACKGROUND)
-        particles(self.speed_scale, int(is_skel))
+        particles(x0, y0, 1.0 / (x1 - x0), 1.0 / (y1 - y0), self.rim, self.speed_scale, int(is_skel))
         self._walls()
         if not is_skel or skeleton_over_particles:
             if not is_skel:
@@ -300,17 +332,13 @@ class Renderer:
                 need = int(self.seg_count.to_numpy().max())
                 if need <= self.capacity:
                     break
-                self._grow(need)
+                self._grow(need)  # new line buffers: the kernels again, the disks placed again
                 particles, skeleton = self._kernels()
-                particles(self.speed_scale, 1)
+                particles(x0, y0, 1.0 / (x1 - x0), 1.0 / (y1 - y0), self.rim, self.speed_scale, 1)
             for k, w in enumerate(self.class_width):
                 cv.lines(self.seg[k], w, per_vertex_color=self.seg_color[k])
         if self._n_walls:
             cv.lines(self.wall_verts, self.wall_width, color=WALL)
-        img = self.window.get_image_buffer_as_numpy()
-        rgb = np.flipud(np.transpose(img[:, :, :3], (1, 0, 2)))
-        rgb = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-        return self._stamp(rgb, label, legend=is_skel)
 
     def _grow(self, need: int):
         """More room for skeleton lines: a new buffer set (rare: only past 3 contacts/particle)."""
@@ -452,12 +480,26 @@ class Recorder:
             self.next_time += self.interval
         self.render_time_s += self._clock() - t0
 
-    def still(self, name: str, kind: str = "particles"):
+    def still(self, name: str, kind: str = "particles", view=None):
+        """A picture of now, through `view` (default the movies' camera)."""
         from .media import save_png
 
         t0 = self._clock()
-        save_png(self.out / name, self._draw(kind))
+        r = self.renderer
+        camera = r.view
+        if view is not None:
+            r.set_view(view)
+        try:
+            save_png(self.out / name, self._draw(kind))
+        finally:
+            r.set_view(camera)
         self.render_time_s += self._clock() - t0
+
+    def skeleton_still(self, name: str = "skeleton.png"):
+        """The paper's fig 4.5: the contact skeleton now, by default in a close-up of the mass."""
+        v = self.o.skeleton_view
+        view = self.renderer.fit_view(self.sim.state()) if v == "auto" else (None if v == "view" else v)
+        self.still(name, "skeleton", view)
 
     def _draw(self, kind):
         return self.renderer.frame(kind, skeleton_over_particles=self.o.skeleton_over_particles,

@@ -136,6 +136,9 @@ class OutputSection:
     skeleton: bool = True  # also skeleton.mp4 (contact force network)
     skeleton_bonds: bool = True  # draw the bonds inside clusters in the skeleton
     skeleton_over_particles: bool = False  # the skeleton over pale particles instead of alone
+    # skeleton.png's camera: "auto" a close-up of the final mass (the movies keep `view`), "view"
+    # the movies' camera, or [[x0, y0], [x1, y1]] m
+    skeleton_view: Union[Literal["auto", "view"], tuple[Vec2, Vec2]] = "auto"
     force_scale: Optional[float] = None  # N, the unit of the skeleton's width classes; default m g
     frames: bool = True  # keep every frame as PNG under frames/
 
@@ -147,11 +150,13 @@ class OutputSection:
             err("width_px", f"must be in [64, 8192] (got {self.width_px})", "use e.g. 1280")
         if self.layers < 1:
             err("layers", f"must be >= 1 (got {self.layers})", "use e.g. 8")
-        if self.view is not None:
-            (x0, y0), (x1, y1) = self.view
-            if not (x1 > x0 and y1 > y0):
-                err("view", f"must be [[x0, y0], [x1, y1]] with x1 > x0, y1 > y0 (got {self.view})",
-                    "give the rectangle to film, in m")
+        for key in ("view", "skeleton_view"):
+            v = getattr(self, key)
+            if isinstance(v, tuple):
+                (x0, y0), (x1, y1) = v
+                if not (x1 > x0 and y1 > y0):
+                    err(key, f"must be [[x0, y0], [x1, y1]] with x1 > x0, y1 > y0 (got {v})",
+                        "give the rectangle to film, in m")
 
 
 @dataclass(frozen=True)
