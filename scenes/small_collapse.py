@@ -3,7 +3,7 @@ side walls go. With a display (or --show) it opens a live window (space pauses, 
 walls, s saves a frame, k shows the contact skeleton, Esc quits); headless (or --no-show) it runs
 the two phases and renders collapse.mp4, skeleton.mp4 and stills into outputs/small_collapse_<kind>/.
 
-    python scenes/small_collapse.py --kind clusters [--show | --no-show] [--out DIR]
+    python scenes/small_collapse.py [--kind clusters|spheres] [--count 150] [--show | --no-show] [--out DIR]
 
 Smaller and coarser in time than the paper's cases (dt = "auto", 0.1 of the critical step, in both
 phases) so that it runs in about a minute on a laptop's CPU.
@@ -40,5 +40,6 @@ def make_scene(kind: str = "clusters", count: int = 150, width_m: float = 0.08) 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(add_help=False)
     p.add_argument("--kind", choices=["spheres", "clusters"], default="clusters")
+    p.add_argument("--count", type=int, default=150, help="clusters (spheres: 3x as many)")
     args, rest = p.parse_known_args()
-    sys.exit(main(make_scene(args.kind), rest))
+    sys.exit(main(make_scene(args.kind, args.count), rest))

@@ -1,4 +1,5 @@
 import math
+import os
 
 import numpy as np
 import pytest
@@ -54,3 +55,17 @@ def mindlin(nu=SOIL["poisson_ratio"]):
 @pytest.fixture
 def np_rng():
     return np.random.default_rng(7)
+
+
+@pytest.fixture(scope="module")
+def vulkan():
+    """Rendering tests need Vulkan (lavapipe on CI): skip without it, unless TAICHIDEM_REQUIRE_RENDER
+    is set (as .ci/run does), where its absence is a failure."""
+    from taichidem import render
+
+    try:
+        render.check_vulkan()
+    except render.RenderError:
+        if os.environ.get("TAICHIDEM_REQUIRE_RENDER"):
+            pytest.fail("Vulkan is missing but TAICHIDEM_REQUIRE_RENDER is set (install mesa-vulkan-drivers)")
+        pytest.skip("no Vulkan driver here (install mesa-vulkan-drivers); rendering tests skipped")

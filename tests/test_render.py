@@ -15,20 +15,9 @@ VIEW = ((-0.05, -0.05), (0.05, 0.05))  # m
 R_BIG = 0.005  # m: 12.8 px at 256 px over 0.1 m
 
 
-def _vulkan():
-    try:
-        render.check_vulkan()
-        return True
-    except render.RenderError:
-        return False
-
-
 @pytest.fixture(scope="module", autouse=True)
-def needs_vulkan():
-    if not _vulkan():
-        if os.environ.get("TAICHIDEM_REQUIRE_RENDER"):
-            pytest.fail("Vulkan is missing but TAICHIDEM_REQUIRE_RENDER is set (install mesa-vulkan-drivers)")
-        pytest.skip("no Vulkan driver here (install mesa-vulkan-drivers); rendering tests skipped")
+def _needs_vulkan(vulkan):
+    pass
 
 
 def pixel(view, size, x, y):
