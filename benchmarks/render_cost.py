@@ -29,7 +29,8 @@ def main():
     p.add_argument("--full", action="store_true")
     a = p.parse_args()
     print(f"taichidem {td.__version__}; fastest of {a.repeat} runs each, off and on interleaved")
-    print(f"{'scene':>16} {'frames':>6} {'off s':>7} {'on s':>7} {'render s':>8} {'added':>6}")
+    print(f"{'scene':>16} {'frames':>6} {'off s':>7} {'on s':>7} {'render s':>8} {'added':>6} "
+          f"{'stepping off s':>14} {'stepping on s':>13}")
     for path in a.scenes:
         scene = td.load_scene(path)
         if not a.full:
@@ -42,7 +43,8 @@ def main():
                     best[render] = s
         off, on = best[False], best[True]
         print(f"{scene.name:>16} {on['frames']:>6d} {off['wall_s']:>7.1f} {on['wall_s']:>7.1f} "
-              f"{on['render_time_s']:>8.1f} {on['wall_s'] / off['wall_s'] - 1:>6.1%}")
+              f"{on['render_time_s']:>8.1f} {on['wall_s'] / off['wall_s'] - 1:>6.1%} "
+              f"{off['step_wall_time_s']:>14.1f} {on['step_wall_time_s']:>13.1f}", flush=True)
 
 
 if __name__ == "__main__":

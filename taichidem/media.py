@@ -9,6 +9,9 @@ from pathlib import Path
 import numpy as np
 
 GIF_WIDTH_PX = 480
+# x264's "veryfast" preset: about a third of the default's CPU, which on a 2-core machine the
+# encoder takes from the simulation; the files are as small for these flat-coloured frames
+X264_FAST = ["-preset", "veryfast"]
 GIF_MAX_FRAMES = 60
 
 
@@ -33,7 +36,7 @@ class FrameSink:
         self._small = []
         self._writer = imageio.get_writer(self.out / f"{name}.mp4", fps=movie_fps, codec="libx264",
                                           quality=7, pixelformat="yuv420p", macro_block_size=16,
-                                          ffmpeg_log_level="error")
+                                          ffmpeg_log_level="error", output_params=X264_FAST)
 
     def add(self, rgb: np.ndarray):
         self._writer.append_data(rgb)
@@ -64,7 +67,8 @@ def _shrink(rgb, width):
     h, w = rgb.shape[:2]
     if w <= width:
         return rgb
-    return np.asarray(Image.fromarray(rgb).resize((width, max(1, round(h * width / w))), Image.LANCZOS))
+    return np.asarray(Image.fromarray(rgb).resize((width, max(1, round(h * width / w))), Image.BILINEAR,
+                                                  reducing_gap=2.0))
 
 
 def read_movie(path) -> list:
@@ -103,16 +107,24 @@ def stack_images(paths, labels, out_path):
     save_png(out_path, stack([np.asarray(Image.open(p).convert("RGB")) for p in paths], labels))
 
 
-def stack_movies(paths, labels, out_path, fps: float):
-    """One movie of several, frame by frame; a shorter one holds its last frame."""
+def stack_movies(paths, labels, out_path, fps: float, gif_path=None):
+    """One movie of several, frame by frame; a shorter one holds its last frame. gif_path: also a
+    small GIF preview."""
     import imageio.v2 as imageio
 
     movies = [read_movie(p) for p in paths]
     n = max(len(m) for m in movies)
+    step = max(1, -(-n // GIF_MAX_FRAMES))
+    small = []
     with imageio.get_writer(out_path, fps=fps, codec="libx264", quality=7, pixelformat="yuv420p",
-                            macro_block_size=16, ffmpeg_log_level="error") as w:
+                            macro_block_size=16, ffmpeg_log_level="error", output_params=X264_FAST) as w:
         for k in range(n):
-            w.append_data(stack([m[min(k, len(m) - 1)] for m in movies], labels))
+            frame = stack([m[min(k, len(m) - 1)] for m in movies], labels)
+            w.append_data(frame)
+            if gif_path is not None and (k % step == 0 or k == n - 1):
+                small.append(_shrink(frame, 2 * GIF_WIDTH_PX))
+    if gif_path is not None:
+        write_gif(gif_path, small, step / fps)
     return n
 
 
@@ -187,8 +199,8 @@ def compare_figures(run_dirs, labels, out_dir, fps: float, movie_fps: float, sta
             done.append((None, f"{what}: no {still} in both runs (run them with --render)"))
     movies = [Path(d) / "collapse.mp4" for d in run_dirs]
     if all(p.exists() for p in movies):
-        stack_movies(movies, labels, out / "comparison.mp4", movie_fps)
-        done.append((out / "comparison.mp4", "the collapse side by side (figs 4.3/4.4)"))
+        stack_movies(movies, labels, out / "comparison.mp4", movie_fps, gif_path=out / "comparison.gif")
+        done.append((out / "comparison.mp4", "the collapse side by side (figs 4.3/4.4), and comparison.gif"))
     else:
         done.append((None, "comparison.mp4: no collapse.mp4 in both runs (run them with --render)"))
     if snapshot_strip(run_dirs, labels, fps, out / "comparison_collapse.png"):

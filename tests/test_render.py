@@ -201,3 +201,13 @@ render = true
     p = subprocess.run(cmd + [str(tmp_path / "b"), "--no-render"], env=env, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "b" / "summary.json").exists() and not (tmp_path / "b" / "collapse.mp4").exists()
+
+
+def test_speed_colours_from_the_colour_map():
+    import matplotlib
+
+    ps = [{"x": -0.02, "y": 0.0, "radius": R_BIG}, {"x": 0.02, "y": 0.0, "radius": R_BIG, "vx": 2.0}]
+    img, view, size, _ = draw(scene(ps), color_by="speed", speed_scale_m_s=1.0)
+    cmap = matplotlib.colormaps["viridis"]
+    assert close_to(color_at(img, view, size, -0.02, 0.0), cmap(0.0)[:3])  # at rest: the bottom
+    assert close_to(color_at(img, view, size, 0.02, 0.0), cmap(1.0)[:3])  # beyond the scale: the top
