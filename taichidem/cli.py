@@ -12,6 +12,7 @@ from pathlib import Path
 
 from . import builder
 from .scene import Scene, SceneError, load_scene
+from .protocol import Interrupted
 from .render import RenderError, check_vulkan
 from .simulation import ArchError
 
@@ -30,7 +31,7 @@ def _parser():
     for name in ("run", "check"):
         s = sub.add_parser(name, help=("run a scene's protocol" if name == "run" else
                                        "validate a scene and print its time-step estimates"))
-        s.add_argument("scene", help="a scene .toml file")
+        s.add_argument("scene", nargs="?" if name == "run" else None, help="a scene .toml file")
         s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                        help="override a scene value (TOML syntax), e.g. --set simulation.dt=1e-5")
         s.add_argument("--precision", choices=["f32", "f64"], help="override [simulation] precision")
@@ -41,6 +42,7 @@ def _parser():
             s.add_argument("--quiet", action="store_true", help="no progress bar")
             s.add_argument("--render", action=argparse.BooleanOptionalAction, default=None,
                            help="draw the movies and stills (default: the scene's [output] render)")
+            s.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint.npz is in DIR")
     c = sub.add_parser("compare", help="compare two runs side by side (the paper's Case1 | Case2)")
     c.add_argument("run_a", help="output folder of a run (with summary.json)")
     c.add_argument("run_b")
@@ -86,26 +88,54 @@ def cmd_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    scene, _, _ = _prepare(args)
     from .simulation import Simulation, resolve_arch
 
-    resolve_arch(args.arch)  # before the output folder is made
+    if args.resume:
+        if args.scene or args.set or args.precision:
+            raise SceneError("--resume", "SCENE", "a resumed run continues its own scene",
+                             "give either SCENE (a new run) or --resume DIR, not both, and no --set/--precision")
+        out = Path(args.out or args.resume)
+        sim = _load_checkpoint(Path(args.resume) / "checkpoint.npz", args.arch)
+        scene, resume = sim.scene, sim.loaded_extra
+    else:
+        if not args.scene:
+            raise SceneError("taichidem run", "SCENE", "is missing", "give a scene file, or --resume DIR")
+        scene, _, _ = _prepare(args)
+        resolve_arch(args.arch)  # before the output folder is made
+        out = Path(args.out) if args.out else Path("outputs") / scene.name
+        sim, resume = None, None
     render = scene.output.render if args.render is None else args.render
     if render:
         check_vulkan()
-    out = Path(args.out) if args.out else Path("outputs") / scene.name
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise SceneError(str(out), "--out", f"cannot be made a folder ({e.strerror})", "give a folder path") from None
-    sim = Simulation(scene, arch=args.arch)
-    summary = sim.run(out, progress=not args.quiet, render=render)
+    sim = sim or Simulation(scene, arch=args.arch)
+    summary = sim.run(out, progress=not args.quiet, render=render, resume=resume)
     keys = ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
             "initial_height_m", "final_height_m", "runout_m", "runout_p95_m", "runout_front_m",
             "coordination_number", "max_normal_force_N", "frames", "render_time_s")
     print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
     print(f"outputs in {out}/")
     return 0
+
+
+def _load_checkpoint(path: Path, arch: str):
+    from .simulation import Simulation
+
+    if not path.exists():
+        raise SceneError(str(path), "<file>", "does not exist",
+                         "give the output folder of a run that wrote a checkpoint (every "
+                         "[output] checkpoint_every_wall_s, or on Ctrl-C)")
+    try:
+        sim = Simulation.load(path, arch=arch)
+    except (OSError, ValueError, KeyError) as e:
+        raise SceneError(str(path), "<file>", f"is not a readable checkpoint ({e})", "use another run's folder") from None
+    if "protocol" not in sim.loaded_extra:
+        raise SceneError(str(path), "<file>", "holds a state but no protocol progress",
+                         "resume from a checkpoint.npz that a run wrote")
+    return sim
 
 
 COMPARED = [("particles", "{:d}"), ("clusters", "{:d}"), ("initial_height_m", "{:.4f}"),
@@ -171,6 +201,9 @@ def main(argv=None) -> int:
     except FloatingPointError as e:  # the run blew up: say where, no traceback
         print(f"taichidem: error: {e}", file=sys.stderr)
         return 1
+    except Interrupted as e:  # Ctrl-C: a checkpoint was written
+        print(f"taichidem: {e}", file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         print("taichidem: interrupted", file=sys.stderr)
         return 130

@@ -147,10 +147,11 @@ class Fields:
         add("w_normal", real, (W,), vec=True)
         add("w_on", ti.i32, (W,))
         # flags: rebuild the lists next step; some particle moved over skin/2 since the last
-        # rebuild; the longest list seen (> slots: overflow)
+        # rebuild; the longest list seen (> slots: overflow); the first non-finite particle
         add("rebuild", ti.i32, (1,))
         add("moved_far", ti.i32, (1,))
         add("overflow", ti.i32, (1,))
+        add("bad", ti.i32, (1,))  # the lowest particle whose state went non-finite (n: none)
         self._tree = fb.finalize()
         self.state_names = [nm for nm in STATE if nm in self.names]
         self._make_backup()
@@ -604,6 +605,10 @@ def make_kernels(cfg: Config, f: Fields):
             if ti.static(verlet):
                 f.acc[i] = a
                 f.alpha[i] = alpha
+            # a non-finite (or absurd) velocity: note the lowest such particle; NaN fails every
+            # comparison, so `not <` catches NaN and Inf. A rare path, so its atomic costs nothing.
+            if not (v_next.dot(v_next) + w_next * w_next < 1e30):
+                ti.atomic_min(f.bad[0], i)
             x_next = xi + ti.cast(v_next * dt, ti.f64)
             f.v_new[i] = v_next
             f.omega_new[i] = w_next

@@ -25,7 +25,10 @@ class FrameSink:
     """One stream of frames to `<name>.mp4` (libx264, `movie_fps` frames per second of playback),
     optionally `frames/<name>_00000.png`... and a small `<name>.gif` preview."""
 
-    def __init__(self, out_dir, name: str, movie_fps: float, keep_frames: bool = True, gif: bool = False):
+    def __init__(self, out_dir, name: str, movie_fps: float, keep_frames: bool = True, gif: bool = False,
+                 resume: int = 0):
+        """resume: a resumed run's movie starts with the first `resume` PNG frames already on disk
+        (those there are: with frames = false, it starts afresh at the resume point)."""
         import imageio.v2 as imageio
 
         self.out, self.name, self.fps = Path(out_dir), name, movie_fps
@@ -37,14 +40,28 @@ class FrameSink:
         self._writer = imageio.get_writer(self.out / f"{name}.mp4", fps=movie_fps, codec="libx264",
                                           quality=7, pixelformat="yuv420p", macro_block_size=16,
                                           ffmpeg_log_level="error", output_params=X264_FAST)
+        if resume:
+            from PIL import Image
+
+            for k in range(resume):
+                png = self._png(k)
+                if png.exists():
+                    self._encode(np.asarray(Image.open(png).convert("RGB")))
+            self.count = resume
+
+    def _png(self, k):
+        return self.out / "frames" / f"{self.name}_{k:05d}.png"
 
     def add(self, rgb: np.ndarray):
-        self._writer.append_data(rgb)
+        self._encode(rgb)
         if self.keep_frames:
-            save_png(self.out / "frames" / f"{self.name}_{self.count:05d}.png", rgb)
+            save_png(self._png(self.count), rgb)
+        self.count += 1
+
+    def _encode(self, rgb):
+        self._writer.append_data(rgb)
         if self.gif:
             self._small.append(_shrink(rgb, GIF_WIDTH_PX))
-        self.count += 1
 
     def close(self):
         self._writer.close()

@@ -115,10 +115,15 @@ def outside_domain(sim, x):
     return np.sum((x[:, 0] < x0) | (x[:, 0] > x1) | (x[:, 1] < y0) | (x[:, 1] > y1))
 
 
-def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None = None) -> dict:
-    """render: draw movies and stills (None: the scene's [output] render); needs out_dir."""
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run: a checkpoint was written; `taichidem run --resume DIR` continues."""
+
+
+def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None = None,
+                 resume: dict | None = None) -> dict:
+    """render: draw movies and stills (None: the scene's [output] render); needs out_dir.
+    resume: the protocol state saved in a checkpoint (`Simulation.load(...).loaded_extra`)."""
     scene = sim.scene
-    phases = scene.phases or (_default_phase(scene),)
     out = Path(out_dir) if out_dir is not None else None
     render = scene.output.render if render is None else render
     if render:
@@ -127,40 +132,109 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
         check_vulkan()  # before anything is written
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    wall0 = _time.perf_counter()
-    rec = None
+    run = _Run(sim, out, progress, resume.get("protocol") if resume else None)
     if render and out is not None:
         from .render import Recorder
 
-        rec = Recorder(sim, out, scene.output)
+        run.rec = Recorder(sim, out, scene.output)
+    stop = _CtrlC()
     try:
-        return _run_phases(sim, scene, phases, out, progress, rec, wall0)
+        with stop:
+            run.stop = stop
+            return run.go()
+    except Exception as e:
+        from .simulation import InstabilityError
+
+        if isinstance(e, InstabilityError) and out is not None:
+            sim.save(out / "last_good.npz", extra={"protocol": run.snapshot()})
+            e.args = (e.args[0] + f"; the last good state is in {out / 'last_good.npz'}"
+                      + (f" (the last checkpoint, {out / 'checkpoint.npz'}, is kept)"
+                         if (out / "checkpoint.npz").exists() else ""),)
+        raise
     finally:
-        if rec is not None:
-            rec.close()  # the movies stay playable up to the last frame, whatever happened
+        if run.rec is not None:
+            run.rec.close()  # the movies stay playable up to the last frame, whatever happened
 
 
-def _run_phases(sim, scene, phases, out, progress, rec, wall0) -> dict:
-    init_at = initial_phase_index(scene) if scene.phases else -1
-    initial = None
-    history = []
-    probe = None
-    bar = None
-    if progress:
-        from tqdm import tqdm
+class _CtrlC:
+    """While active, the first Ctrl-C only sets `hit` (the run checkpoints at the next step
+    boundary and stops); a second one interrupts at once."""
 
-        bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", mininterval=1.0, bar_format=
-                   "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+    def __init__(self):
+        self.hit = False
+        self._old = None
 
-    def mark_initial():
-        nonlocal initial, probe
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        import signal
+
+        self.hit = True
+        signal.signal(signal.SIGINT, self._old)
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
+
+
+class _Run:
+    """The protocol's progress (phase, steps done in it, history, initial state, probe), which a
+    checkpoint saves so that `resume` continues exactly where it stopped."""
+
+    def __init__(self, sim, out, progress, state: dict | None):
+        self.sim, self.scene, self.out, self.progress = sim, sim.scene, out, progress
+        self.phases = self.scene.phases or (_default_phase(self.scene),)
+        self.rec = None
+        self.stop = None
+        self.wall0 = _time.perf_counter()
+        self.steps0 = sim.steps  # a resumed run's rate counts this process's steps only
+        self.init_at = initial_phase_index(self.scene) if self.scene.phases else -1
+        st = state or {}
+        self.phase = st.get("phase", 0)  # the phase running
+        self.done = st.get("done")  # steps done in it (None: not started)
+        self.t_start = st.get("t_start", 0.0)
+        self.initial = st.get("initial")
+        self.probe = None if self.initial is None else self.initial["probe"]
+        self.history = [list(r) for r in st.get("history", [])]
+        self.render_state = st.get("render")
+        self.resumed = state is not None
+        # a bond counts as in tension beyond 0.1 % of a particle's weight, not at rounding noise
+        g = max(abs(self.scene.simulation.gravity[1]), 1e-12)
+        self.tension_floor = 1e-3 * float(sim.bodies.mass.mean()) * g
+        o = self.scene.output
+        self.next_checkpoint_time = (sim.time + o.checkpoint_every_s) if o.checkpoint_every_s else math.inf
+        self.next_checkpoint_wall = self.wall0 + o.checkpoint_every_wall_s
+
+    def snapshot(self) -> dict:
+        rec = self.rec
+        return {"phase": self.phase, "done": self.done, "t_start": self.t_start, "initial": self.initial,
+                "history": self.history,
+                "render": None if rec is None else {"active": rec.active, "frames": rec.frames,
+                                                    "next_time": rec.next_time}}
+
+    def checkpoint(self):
+        if self.out is not None:
+            self.sim.save(self.out / "checkpoint.npz", extra={"protocol": self.snapshot()})
+
+    def mark_initial(self):
+        sim, scene, out, rec = self.sim, self.scene, self.out, self.rec
         st = sim.state()
         left, right, height = mass_extent(st)
         left, right = box_sides(scene, left, right)
-        probe = choose_probe(st)
-        initial = {"left_m": left, "right_m": right, "height_m": height, "probe": probe, "time_s": sim.time}
+        self.probe = choose_probe(st)
+        self.initial = {"left_m": left, "right_m": right, "height_m": height, "probe": self.probe,
+                        "time_s": sim.time}
         if out is not None:
-            sim.save(out / "initial.npz", extra={"initial": initial})
+            sim.save(out / "initial.npz", extra={"initial": self.initial})
         if rec is not None:
             if scene.output.render_from == "initial":
                 rec.renderer.set_layers(st)  # the bands of the initial state (paper's figures)
@@ -168,84 +242,135 @@ def _run_phases(sim, scene, phases, out, progress, rec, wall0) -> dict:
             if not rec.active:
                 rec.start()
 
-    # a bond counts as in tension beyond 0.1 % of a particle's weight, not at rounding noise
-    tension_floor = 1e-3 * float(sim.bodies.mass.mean()) * max(abs(scene.simulation.gravity[1]), 1e-12)
-
-    def record(phase_name):
+    def record(self, phase_name):
+        sim = self.sim
         c = sim.contacts()
         s = sim.state()
         pmax = pmin = psum = float("nan")
-        if probe is not None:
-            pmax, pmin, psum = probe_forces(c, probe)
-        history.append([sim.time, phase_name, sim.kinetic_energy(s), int((~c["bonded"]).sum()),
-                        int((c["bonded"] & (c["normal_force"] < -tension_floor)).sum()),
-                        float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum])
+        if self.probe is not None:
+            pmax, pmin, psum = probe_forces(c, self.probe)
+        self.history.append([sim.time, phase_name, sim.kinetic_energy(s), int((~c["bonded"]).sum()),
+                             int((c["bonded"] & (c["normal_force"] < -self.tension_floor)).sum()),
+                             float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum])
 
-    if rec is not None and scene.output.render_from == "start":
-        rec.start()
-    if init_at == -1:
-        mark_initial()
-    rest_speed = phases[-1].rest_speed
-    for k, ph in enumerate(phases):
-        if ph.remove_walls:
-            sim.remove_walls(ph.remove_walls)
-        sim.dt = builder.resolve_dt(scene, sim.bodies, ph.dt)
-        t_start = sim.time
-        if bar is not None:
-            bar.set_description(f"{scene.name}: {ph.name or k}", refresh=False)
-        every_hist = max(1, round(scene.output.history_interval / sim.dt))
-        every_rest = max(1, round(scene.output.rest_check_interval / sim.dt))
-        total = max(1, round(ph.duration / sim.dt))
-        done = 0
-        if not history:
-            record(ph.name)
-        while done < total:
-            # step to the next history row or rest check, whichever comes first
-            nxt = min(total, (done // every_hist + 1) * every_hist, (done // every_rest + 1) * every_rest)
-            if rec is not None and rec.active:
-                nxt = min(nxt, done + rec.steps_to_next(sim.dt))
-            sim.step(nxt - done)
+    def _resume_render(self):
+        rec, st, out = self.rec, self.render_state, self.out
+        if self.scene.output.render_from == "initial" and (out / "initial.npz").exists():
+            rec.renderer.set_layers(_initial_state(out / "initial.npz", self.sim))
+        if st and st["active"]:
+            rec.start(resume_frames=st["frames"], next_time=st["next_time"])
+
+    def go(self) -> dict:
+        sim, scene, phases, rec = self.sim, self.scene, self.phases, self.rec
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", mininterval=1.0, bar_format=
+                       "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+            bar.update(sum(p.duration for p in phases[:self.phase]))
+        if self.resumed:
             if rec is not None:
-                rec.maybe_frame()
+                self._resume_render()
+        else:
+            if rec is not None and scene.output.render_from == "start":
+                rec.start()
+            if self.init_at == -1:
+                self.mark_initial()
+        for k in range(self.phase, len(phases)):
+            ph = phases[k]
+            self.phase = k
+            if self.done is None:  # the phase starts (a resumed one has started: walls, dt are saved)
+                if ph.remove_walls:
+                    sim.remove_walls(ph.remove_walls)
+                sim.dt = builder.resolve_dt(scene, sim.bodies, ph.dt)
+                self.t_start = sim.time
+                self.done = 0
             if bar is not None:
-                bar.update(nxt * sim.dt - done * sim.dt)
-            done = nxt
-            if done % every_hist == 0 or done == total:
-                record(ph.name)
-                if not math.isfinite(history[-1][2]):
-                    raise FloatingPointError(f"{scene.name}: the state is not finite at t = {sim.time:.6g} s "
-                                             f"(step {sim.steps}); lower dt or check the initial overlaps")
-            if ph.until == "rest" and done % every_rest == 0:
-                just_recorded = history[-1][0] == sim.time  # its max speed is this state's
-                vmax = history[-1][5] if just_recorded else np.linalg.norm(sim.state()["v"], axis=1).max()
-                if vmax < ph.rest_speed:
-                    break
-        if history[-1][0] != sim.time:
-            record(ph.name)  # every phase's last row is its end state
+                bar.set_description(f"{scene.name}: {ph.name or k}", refresh=False)
+                bar.update(sim.time - self.t_start)
+            every_hist = max(1, round(scene.output.history_interval / sim.dt))
+            every_rest = max(1, round(scene.output.rest_check_interval / sim.dt))
+            total = max(1, round(ph.duration / sim.dt))
+            if not self.history:
+                self.record(ph.name)
+            while self.done < total:
+                done = self.done
+                # step to the next history row, rest check or frame, whichever comes first
+                nxt = min(total, (done // every_hist + 1) * every_hist, (done // every_rest + 1) * every_rest)
+                if rec is not None and rec.active:
+                    nxt = min(nxt, done + rec.steps_to_next(sim.dt))
+                sim.step(nxt - done)
+                if rec is not None:
+                    rec.maybe_frame()
+                if bar is not None:
+                    bar.update(nxt * sim.dt - done * sim.dt)
+                self.done = done = nxt
+                if done % every_hist == 0 or done == total:
+                    self.record(ph.name)
+                    if not math.isfinite(self.history[-1][2]):
+                        raise FloatingPointError(f"{scene.name}: the state is not finite at t = {sim.time:.6g} s "
+                                                 f"(step {sim.steps}); lower dt or check the initial overlaps")
+                if ph.until == "rest" and done % every_rest == 0:
+                    just_recorded = self.history[-1][0] == sim.time  # its max speed is this state's
+                    vmax = self.history[-1][5] if just_recorded else np.linalg.norm(sim.state()["v"], axis=1).max()
+                    if vmax < ph.rest_speed:
+                        break
+                self._maybe_checkpoint()
+            if self.history[-1][0] != sim.time:
+                self.record(ph.name)  # every phase's last row is its end state
+            if bar is not None:
+                bar.update(ph.duration - (sim.time - self.t_start))
+            self.done = None
+            if k == self.init_at:
+                self.mark_initial()
         if bar is not None:
-            bar.update(ph.duration - (sim.time - t_start))
-        if k == init_at:
-            mark_initial()
-    if bar is not None:
-        bar.close()
-    summary = summarize(sim, initial, rest_speed)
-    if rec is not None:
-        rec.still("final.png")
-        rec.skeleton_still()
-        summary["frames"] = rec.frames
-        summary["fps"], summary["movie_fps"] = scene.output.fps, scene.output.movie_fps
-        summary["render_time_s"] = rec.render_time_s  # included in wall_time_s (but closing the movies)
-    summary["wall_time_s"] = _time.perf_counter() - wall0
-    summary["step_wall_time_s"] = sim.step_wall_s
-    summary["particle_steps_per_s"] = sim.config.n * sim.steps / sim.step_wall_s if sim.step_wall_s else 0.0
-    if out is not None:
-        with open(out / "history.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(HISTORY_COLUMNS)
-            w.writerows(history)
-        sim.save(out / "final.npz", extra={"initial": initial})
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+            bar.close()
+        return self.finish()
+
+    def _maybe_checkpoint(self):
+        now = _time.perf_counter()
+        if self.stop is not None and self.stop.hit:
+            self.checkpoint()
+            where = f"; resume with: taichidem run --resume {self.out}" if self.out is not None else ""
+            raise Interrupted(f"{self.scene.name}: interrupted at t = {self.sim.time:.6g} s (step {self.sim.steps})"
+                              + (f", checkpoint written to {self.out / 'checkpoint.npz'}" if self.out else "") + where)
+        if self.sim.time >= self.next_checkpoint_time - 0.5 * self.sim.dt or now >= self.next_checkpoint_wall:
+            self.checkpoint()
+            o = self.scene.output
+            while self.next_checkpoint_time <= self.sim.time + 0.5 * self.sim.dt:
+                self.next_checkpoint_time += o.checkpoint_every_s
+            self.next_checkpoint_wall = now + o.checkpoint_every_wall_s
+
+    def finish(self) -> dict:
+        sim, scene, out, rec = self.sim, self.scene, self.out, self.rec
+        summary = summarize(sim, self.initial, self.phases[-1].rest_speed)
+        if rec is not None:
+            rec.still("final.png")
+            rec.skeleton_still()
+            summary["frames"] = rec.frames
+            summary["fps"], summary["movie_fps"] = scene.output.fps, scene.output.movie_fps
+            summary["render_time_s"] = rec.render_time_s  # included in wall_time_s (but closing the movies)
+        summary["wall_time_s"] = _time.perf_counter() - self.wall0  # this process's (since a resume)
+        summary["step_wall_time_s"] = sim.step_wall_s
+        steps = sim.steps - self.steps0
+        summary["particle_steps_per_s"] = sim.config.n * steps / sim.step_wall_s if sim.step_wall_s else 0.0
+        summary["resumed"] = self.resumed
+        if out is not None:
+            with open(out / "history.csv", "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(HISTORY_COLUMNS)
+                w.writerows(self.history)
+            sim.save(out / "final.npz", extra={"initial": self.initial})
+            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+
+
+def _initial_state(path, sim) -> dict:
+    """The particle state stored in a checkpoint file, without building a Simulation."""
+    with np.load(path) as z:
+        x = z["field_x"].astype(np.float64)
+    return {"x": x, "radius": sim.bodies.radius, "cluster": sim.bodies.cluster}
 
 
 def _default_phase(scene):

@@ -452,17 +452,20 @@ class Recorder:
     def active(self) -> bool:
         return self.sinks is not None
 
-    def start(self):
-        """Open the movies and draw the first frame (now)."""
+    def start(self, resume_frames: int = 0, next_time: float | None = None):
+        """Open the movies and draw the first frame (now). resume_frames: continue a resumed run's
+        movies after that many frames (re-encoded from the PNG frames on disk)."""
         from .media import FrameSink
 
         t0 = self._clock()
         o = self.o
-        self.sinks = {"particles": FrameSink(self.out, "collapse", o.movie_fps, o.frames, gif=True)}
+        self.sinks = {"particles": FrameSink(self.out, "collapse", o.movie_fps, o.frames, gif=True,
+                                             resume=resume_frames)}
         if o.skeleton:
-            self.sinks["skeleton"] = FrameSink(self.out, "skeleton", o.movie_fps, o.frames)
+            self.sinks["skeleton"] = FrameSink(self.out, "skeleton", o.movie_fps, o.frames, resume=resume_frames)
+        self.frames = resume_frames
         self.render_time_s += self._clock() - t0
-        self.next_time = self.sim.time
+        self.next_time = self.sim.time if next_time is None else next_time
         self.maybe_frame()
 
     def steps_to_next(self, dt: float) -> int:

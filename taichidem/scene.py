@@ -141,11 +141,17 @@ class OutputSection:
     skeleton_view: Union[Literal["auto", "view"], tuple[Vec2, Vec2]] = "auto"
     force_scale: Optional[float] = None  # N, the unit of the skeleton's width classes; default m g
     frames: bool = True  # keep every frame as PNG under frames/
+    # checkpoint.npz (what `taichidem run --resume DIR` continues): every so many s of simulated
+    # time (none: only by wall time), every so many s of wall time, and on Ctrl-C
+    checkpoint_every_s: Optional[float] = None
+    checkpoint_every_wall_s: float = 300.0
 
     def _check(self, err):
         _positive(err, self, "history_interval", "rest_check_interval", "fps", "movie_fps", "speed_scale")
-        if self.force_scale is not None:
-            _positive(err, self, "force_scale")
+        for key in ("force_scale", "checkpoint_every_s"):
+            if getattr(self, key) is not None:
+                _positive(err, self, key)
+        _positive(err, self, "checkpoint_every_wall_s")
         if not 64 <= self.width_px <= 8192:
             err("width_px", f"must be in [64, 8192] (got {self.width_px})", "use e.g. 1280")
         if self.layers < 1:

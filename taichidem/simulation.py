@@ -37,6 +37,15 @@ class ArchError(RuntimeError):
     """The asked-for backend is not available on this machine."""
 
 
+class InstabilityError(FloatingPointError):
+    """The state went non-finite. The Simulation is left at the last good state (the step before),
+    and the message names the step, the particle and the likely cause."""
+
+    def __init__(self, message, step, time, particle, cause):
+        super().__init__(message)
+        self.step, self.time, self.particle, self.cause = step, time, particle, cause
+
+
 def resolve_arch(arch: str) -> str:
     """The backend that will run: "gpu" is the first of cuda, vulkan that works. A missing GPU
     backend is an error (Taichi itself may crash or silently fall back to the CPU)."""
@@ -161,7 +170,7 @@ class Simulation:
         b, cfg = self.bodies, self.config
         up = {name: getattr(b, name) for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia",
                                                    "compliance", "shear_ratio", "cluster")}
-        up.update(inv_mass=1.0 / b.mass, inv_inertia=1.0 / b.inertia, rebuild=np.ones(1))
+        up.update(inv_mass=1.0 / b.mass, inv_inertia=1.0 / b.inertia, rebuild=np.ones(1), bad=np.full(1, cfg.n))
         if not cfg.rotation:  # rotation off: no spin at all, not even an initial one
             up["omega"] = np.zeros(cfg.n)
         if cfg.n_walls:
@@ -186,16 +195,59 @@ class Simulation:
             k = min(CHUNK_STEPS, n - done)
             self.fields.backup()
             self._launch(k, dt)
-            need = int(self.fields.read(["overflow"])["overflow"][0])
+            flags = self.fields.read(["overflow", "bad"])
+            need = int(flags["overflow"][0])
             if need > self.config.slots:
                 self.fields.restore()
                 self._regrow(max(2 * self.config.slots, need + 2))
                 continue  # redo this chunk with room for every neighbour
+            if int(flags["bad"][0]) < self.config.n:
+                self.fields.restore()
+                self.fields.write({"bad": np.full(1, self.config.n)})
+                self.step_wall_s += _time.perf_counter() - t0
+                self._locate_blowup(k, dt)  # raises InstabilityError
             done += k
             self.steps += k
             self.time += k * dt
         ti.sync()
         self.step_wall_s += _time.perf_counter() - t0
+
+    def _locate_blowup(self, k: int, dt: float):
+        """From the chunk's snapshot, one step at a time to the first that goes non-finite; leave
+        the state just before it and raise InstabilityError with a diagnosis."""
+        for s in range(k):
+            self.fields.backup()
+            self._launch(1, dt)
+            bad = int(self.fields.read(["bad"])["bad"][0])
+            if bad < self.config.n:
+                self.fields.restore()
+                self.fields.write({"bad": np.full(1, self.config.n)})
+                break
+            self.steps += 1
+            self.time += dt
+        else:  # not reproduced step by step (cannot happen: the steps are the same arithmetic)
+            bad = 0
+        raise self._instability(bad, dt)
+
+    def _instability(self, i: int, dt: float) -> InstabilityError:
+        st, c = self.state(), self.contacts()
+        R = self.bodies.radius
+        mine = (c["i"] == i) | (c["j"] == i)
+        rel = np.array([ov / R[i] for ov in c["overlap"][mine]]) if mine.any() else np.zeros(1)
+        crit = builder.critical_dt(self.scene, self.bodies)
+        if dt > crit:
+            cause = f"dt = {dt:.3g} s is {dt / crit:.2g} x the critical estimate {crit:.3g} s: lower dt (or use \"auto\")"
+        elif rel.max() > 0.2:
+            cause = (f"particle {i} overlaps a neighbour by {rel.max():.0%} of its radius: a heavy overlap, "
+                     f"stiffer than dt allows; start the particles apart or lower dt")
+        else:
+            cause = (f"dt = {dt:.3g} s ({dt / crit:.2g} x the critical estimate) is too large for the stiffest "
+                     f"contact or bond here: lower dt")
+        x, v = st["x"][i], float(np.linalg.norm(st["v"][i]))
+        msg = (f"{self.scene.name}: the state went non-finite at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
+               f"first at particle {i} (at ({x[0]:.4g}, {x[1]:.4g}) m, {v:.3g} m/s the step before); "
+               f"likely cause: {cause}")
+        return InstabilityError(msg, self.steps + 1, self.time + dt, i, cause)
 
     def _launch(self, k: int, dt: float):
         if self.config.serial:
@@ -314,11 +366,13 @@ class Simulation:
         return sim
 
     # ---------------------------------------------------------------- the protocol
-    def run(self, out_dir=None, progress: bool = False, render: bool | None = None) -> dict:
+    def run(self, out_dir=None, progress: bool = False, render: bool | None = None,
+            resume: dict | None = None) -> dict:
         """Run the scene's phases, writing summary.json, history.csv, initial.npz and final.npz to
-        out_dir (default outputs/<scene name>), and with render (default the scene's [output]
-        render) the movies and stills; returns the summary."""
+        out_dir (default outputs/<scene name>), checkpoint.npz now and then, and with render
+        (default the scene's [output] render) the movies and stills; returns the summary.
+        resume: `loaded_extra` of a Simulation loaded from a checkpoint.npz, to continue that run."""
         from .protocol import run_protocol
 
         return run_protocol(self, Path("outputs") / self.scene.name if out_dir is None else out_dir,
-                            progress=progress, render=render)
+                            progress=progress, render=render, resume=resume)
