@@ -5,7 +5,7 @@ the two phases and renders collapse.mp4, skeleton.mp4 and stills into outputs/sm
 
     python scenes/small_collapse.py [--kind clusters|spheres] [--count 150] [--show | --no-show] [--out DIR]
 
-Smaller and coarser in time than the paper's cases (dt = "auto", 0.1 of the critical step, in both
+Smaller and coarser in time than the paper's cases (dt = "auto", 0.25 of the critical step, in both
 phases) so that it runs in about a minute on a laptop's CPU.
 """
 import argparse

@@ -195,38 +195,68 @@ def rayleigh_dt(scene: Scene, b: Bodies) -> float:
     return best
 
 
+def stable_dt(m: float, K: float, eta: float = 0.0) -> float:
+    """The stability limit of the explicit (semi-implicit Euler) step for one mass-spring-dashpot
+    mode, 2/omega (sqrt(1 + zeta^2) - zeta) with omega = sqrt(K/m), zeta = eta / (2 sqrt(m K))
+    (the central-difference limit with damping, Belytschko et al., Nonlinear Finite Elements,
+    eq 6.3.34): a critically damped mode (zeta = 1) is stable only to 0.41 of the undamped 2/omega."""
+    zeta = eta / (2.0 * math.sqrt(m * K))
+    return 2.0 * math.sqrt(m / K) * (math.sqrt(1.0 + zeta * zeta) - zeta)
+
+
 def oscillator_dt(scene: Scene, b: Bodies) -> float:
-    """dt_c = 2 sqrt(m / K) over the stiffest modes (PHYSICS.md "Time step"):
-    - normal: the lightest particle on a rigid wall (m = m_i, E* = 1/compliance, R* = R_i) at
-      the expected overlap, or the linear stiffness;
+    """dt_c = the smallest `stable_dt` over the stiffest modes, each with the dashpot the contact
+    law gives it (PHYSICS.md "Time step"; the undamped limit is 2 sqrt(m / K)):
+    - normal: the lightest particle on a rigid wall (m = m_i, E* = 1/compliance, R* = R_i) and two
+      lightest particles (m = m_i/2, E* = 1/(2 compliance), R* = R_i/2), at the expected overlap,
+      or the linear stiffness;
     - shear with rotation: K_s against m_t = 1 / (1/m_i + R_i^2/I_i), the contact point's mass;
     - bonds (if any): normal (m_i m_j / (m_i + m_j)), shear (1 / sum(1/m + R^2/I)) and rotation
       (I_i I_j / (I_i + I_j), K_rot)."""
     c, fx = scene.contact, scene.effects
     k = int(np.argmin(b.mass))
     m, R, I, comp = b.mass[k], b.radius[k], b.inertia[k], b.compliance[k]
-    if c.normal == "linear":
-        K = c.stiffness
+    damping = c.damping if fx.damping else "none"
+    if damping == "restitution":
+        from .laws import restitution_beta
+
+        beta = restitution_beta(c.normal, c.restitution)
     else:
-        K = float(hertz_tangent_stiffness(1.0 / comp, R, scene.simulation.expected_overlap * R))
+        beta = 0.0
+
+    def eta(m_d, K):  # laws.dashpot_coefficient
+        return {"critical": 2.0 * math.sqrt(m_d * K), "restitution": beta * math.sqrt(m_d * K)}.get(damping, 0.0)
+
+    def K_normal(E_star, R_star):
+        if c.normal == "linear":
+            return c.stiffness
+        return float(hertz_tangent_stiffness(E_star, R_star, scene.simulation.expected_overlap * R_star))
+
     ratio = c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.max())
     rot = fx.rotation
-    modes = [(m, K)]
-    if fx.friction:
-        modes.append((1.0 / (1.0 / m + (R * R / I if rot else 0.0)), ratio * K))
+    m_pair_d = m / 2 if c.damping_mass == "reduced" else m  # kernels.damping_mass for equal particles
+    t_mass = 1.0 / (1.0 / m + (R * R / I if rot else 0.0))  # the contact point's mass
+    modes = []  # (mass, stiffness, dashpot)
+    for m_eff, K, m_d in ((m, K_normal(1.0 / comp, R), m), (m / 2, K_normal(0.5 / comp, R / 2), m_pair_d)):
+        modes.append((m_eff, K, eta(m_d, K)))
+        if fx.friction:  # eta_s = sqrt(K_s / K_n) eta_n
+            modes.append((t_mass * m_eff / m, ratio * K, math.sqrt(ratio) * eta(m_d, K)))
     if len(b.bonds) and fx.bonds:
         kb = default_bond_stiffness(scene, b)
         i, j = b.bonds[:, 0], b.bonds[:, 1]
         sr = scene.bonds.shear_ratio if scene.bonds.shear_ratio is not None else ratio
         inv_t = 1 / b.mass[i] + 1 / b.mass[j] + (b.radius[i] ** 2 / b.inertia[i] + b.radius[j] ** 2 / b.inertia[j]
                                                  if rot else 0.0)
-        modes += [(float(np.min(b.mass[i] * b.mass[j] / (b.mass[i] + b.mass[j]))), kb),
-                  (float(np.min(1.0 / inv_t)), sr * kb)]
+        m_red = float(np.min(b.mass[i] * b.mass[j] / (b.mass[i] + b.mass[j])))
+        m_bd = m_red if c.damping_mass == "reduced" else 2 * m_red
+        modes += [(m_red, kb, eta(m_bd, kb)), (float(np.min(1.0 / inv_t)), sr * kb, eta(m_bd, sr * kb))]
         if rot:
             kr = scene.bonds.rotational_ratio * kb * b.radius[i] * b.radius[j]
             Ired = b.inertia[i] * b.inertia[j] / (b.inertia[i] + b.inertia[j])
-            modes.append((float(np.min(Ired / np.maximum(kr, 1e-300))), 1.0))
-    return min(2 * math.sqrt(mm / kk) for mm, kk in modes if kk > 0)
+            I_d = Ired if c.damping_mass == "reduced" else 2 * Ired
+            kr_min = float(np.max(kr))
+            modes.append((float(np.min(Ired)), kr_min, eta(float(np.min(I_d)), kr_min)))
+    return min(stable_dt(mm, kk, ee) for mm, kk, ee in modes if kk > 0)
 
 
 def critical_dt(scene: Scene, b: Bodies) -> float:

@@ -28,7 +28,8 @@ class SceneError(ValueError):
         msg = f"{source}: {key}: {problem}"
         if fix:
             msg += f"; fix: {fix}"
-        super().__init__(msg)
+        # one line whatever the input held: control characters (a key "\x1e", a newline) escaped
+        super().__init__("".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in msg))
 
 
 Vec2 = tuple[float, float]
@@ -42,7 +43,7 @@ Vec2 = tuple[float, float]
 @dataclass(frozen=True)
 class SimulationSection:
     dt: Union[float, Literal["auto"]] = "auto"  # s, or "auto": dt_safety x min(Rayleigh, oscillator)
-    dt_safety: float = 0.1  # fraction of the critical estimate that dt = "auto" takes
+    dt_safety: float = 0.25  # fraction of the critical estimate that dt = "auto" takes
     duration: float = 1.0  # s; the run's length when there are no [[phases]]
     precision: Literal["f32", "f64"] = "f32"
     seed: int = 0
@@ -58,7 +59,7 @@ class SimulationSection:
         if self.seed < 0:
             err("seed", f"must be >= 0 (got {self.seed})", "use a non-negative integer")
         if self.dt_safety > 1:
-            err("dt_safety", f"must be <= 1 (got {self.dt_safety})", "use a fraction of the critical step, e.g. 0.1")
+            err("dt_safety", f"must be <= 1 (got {self.dt_safety})", "use a fraction of the critical step, e.g. 0.25")
 
 
 @dataclass(frozen=True)
@@ -212,6 +213,7 @@ class Wall:
 
 
 SHAPES = ("pair", "triangle", "line3", "diamond", "el")
+MAX_GRAINS = 10_000_000  # per generator: beyond it memory, not physics, is the limit
 
 
 @dataclass(frozen=True)
@@ -228,8 +230,8 @@ class Generator:
     speed: float = 0.0  # m/s, random initial speed scale
 
     def _check(self, err):
-        if self.count < 1:
-            err("count", f"must be >= 1 (got {self.count})", "give the number of grains")
+        if not 1 <= self.count <= MAX_GRAINS:
+            err("count", f"must be in [1, {MAX_GRAINS}] (got {self.count})", "give the number of grains")
         _positive(err, self, "radius")
         (x0, y0), (x1, y1) = self.region
         if not (x1 > x0 and y1 > y0):

@@ -31,6 +31,7 @@ _runtime = {"key": None}
 SERIAL_BELOW = 20000
 CHUNK_STEPS = 500  # steps between overflow checks (and device-side snapshots to redo from)
 SKIN = 0.25  # Verlet-list skin, as a fraction of the smallest radius
+MAX_CELLS = 50_000_000  # 400 MB of cell arrays: a domain far larger than its particles' reach
 
 
 class ArchError(RuntimeError):
@@ -139,6 +140,12 @@ class Simulation:
         cell = (2.0 * rmax + skin) * 1.0001  # the largest list distance: neighbours are in the 9 cells around
         (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
         grid_shape = (max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell)))
+        if grid_shape[0] * grid_shape[1] > MAX_CELLS:
+            from .scene import SceneError
+
+            raise SceneError(scene.source, "[domain]", f"needs {grid_shape[0] * grid_shape[1]:.3g} grid cells of "
+                             f"{cell:.3g} m (2 x the largest radius + skin), more than {MAX_CELLS:.0e}",
+                             "shrink the domain to where the particles go")
         use_bonds = fx.bonds and len(b.bonds) > 0
         damping = c.damping if fx.damping else "none"
         bond_ratio = next(r for r in (scene.bonds.shear_ratio, c.shear_ratio, float(b.shear_ratio.mean()))

@@ -1,0 +1,256 @@
+"""Guards on every run: checkpoints and --resume (bit-identical), Ctrl-C, determinism, fuzzed
+scene input."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import taichidem as td
+from taichidem.cli import main
+from conftest import SOIL
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SCENE = """
+name = "guarded"
+[simulation]
+dt = "auto"
+seed = 4
+[domain]
+min = [-0.2, -0.01]
+max = [0.22, 0.2]
+[contact]
+friction = 0.3
+[[materials]]
+name = "soil"
+density = 1909.9
+young_modulus = 4.0e6
+poisson_ratio = 0.28
+[[walls]]
+name = "floor"
+point = [0.0, 0.0]
+normal = [0.0, 1.0]
+[[walls]]
+name = "left"
+point = [0.0, 0.0]
+normal = [1.0, 0.0]
+[[walls]]
+name = "right"
+point = [0.02, 0.0]
+normal = [-1.0, 0.0]
+[[generators]]
+kind = "clusters"
+count = 12
+radius = 0.002
+material = "soil"
+region = [[0.0, 0.0], [0.02, 0.19]]
+[[phases]]
+name = "fill"
+until = "rest"
+duration = 0.3
+initial_state = true
+[[phases]]
+name = "collapse"
+remove_walls = ["left", "right"]
+duration = 0.3
+[output]
+history_interval = 5e-3
+"""
+
+
+def _fields(path):
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files if k.startswith("field_")}
+
+
+def _same_run(a: Path, b: Path):
+    fa, fb = _fields(a / "final.npz"), _fields(b / "final.npz")
+    assert fa.keys() == fb.keys()
+    for k in fa:
+        assert np.array_equal(fa[k], fb[k]), k
+    assert (a / "history.csv").read_text() == (b / "history.csv").read_text()
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    p = tmp_path / "guarded.toml"
+    p.write_text(SCENE)
+    return p
+
+
+def test_same_scene_twice_gives_identical_final_states(scene_file, tmp_path):
+    for name in ("a", "b"):
+        assert main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / name)]) == 0
+    _same_run(tmp_path / "a", tmp_path / "b")
+
+
+def test_resume_from_a_checkpoint_is_bit_identical(scene_file, tmp_path):
+    assert main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "whole")]) == 0
+    # the same run, checkpointing every 0.1 s of simulated time and cut off after the third
+    from taichidem import protocol
+
+    calls = {"n": 0}
+    real = protocol._Run.checkpoint
+
+    def crash_after_third(self):
+        real(self)
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("simulated crash")
+
+    protocol._Run.checkpoint = crash_after_third
+    try:
+        with pytest.raises(RuntimeError, match="simulated crash"):
+            main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "cut"),
+                  "--set", "output.checkpoint_every_s=0.1"])
+    finally:
+        protocol._Run.checkpoint = real
+    assert not (tmp_path / "cut" / "final.npz").exists()
+    saved = td.Simulation.load(tmp_path / "cut" / "checkpoint.npz")
+    assert 0.25 < saved.time < 0.35  # mid-run (the fill ends at rest, before 0.3 s)
+    assert main(["run", "--resume", str(tmp_path / "cut"), "--quiet"]) == 0
+    assert json.loads((tmp_path / "cut" / "summary.json").read_text())["resumed"] is True
+    _same_run(tmp_path / "whole", tmp_path / "cut")
+
+
+def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_identically(scene_file, tmp_path):
+    longer = scene_file.read_text().replace("duration = 0.3\n[output]", "duration = 1.5\n[output]")
+    scene_file.write_text(longer)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    run = [sys.executable, "-m", "taichidem", "run", "--quiet"]
+    assert subprocess.run(run + [str(scene_file), "--out", str(tmp_path / "whole")], env=env,
+                          capture_output=True).returncode == 0
+    p = subprocess.Popen(run + [str(scene_file), "--out", str(tmp_path / "cut")], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for _ in range(600):  # interrupt during the collapse, once the initial state is written
+        if (tmp_path / "cut" / "initial.npz").exists() or p.poll() is not None:
+            break
+        time.sleep(0.1)
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "resume with: taichidem run --resume" in err and "Traceback" not in err
+    assert (tmp_path / "cut" / "checkpoint.npz").exists() and not (tmp_path / "cut" / "final.npz").exists()
+    r = subprocess.run(run + ["--resume", str(tmp_path / "cut")], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    _same_run(tmp_path / "whole", tmp_path / "cut")
+
+
+def test_resume_errors_are_one_line(tmp_path, capsys):
+    assert main(["run", "--resume", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "checkpoint.npz" in err[0] and "does not exist" in err[0]
+    assert main(["run"]) == 2
+    assert "SCENE" in capsys.readouterr().err
+
+
+def test_blowup_keeps_the_last_checkpoint(tmp_path, scene_file):
+    # a checkpoint written first, then a dt far too large: the checkpoint stays as it was
+    from taichidem import builder
+
+    sc = td.load_scene(scene_file)
+    crit = builder.critical_dt(sc, builder.build(sc))
+    out = tmp_path / "o"
+    rc = main(["run", str(scene_file), "--quiet", "--out", str(out), "--force", "--set", "output.checkpoint_every_s=0.05",
+               "--set", f"phases.1.dt={20 * crit}", "--set", 'contact.normal="hertz"'])
+    assert rc == 1
+    ck = td.Simulation.load(out / "checkpoint.npz")
+    good = td.Simulation.load(out / "last_good.npz")
+    assert ck.time <= good.time and np.isfinite(good.state()["x"]).all()
+
+
+# ------------------------------------------------------------------ fuzzed scene input
+
+VALID = {
+    "simulation": {"dt": 1e-5, "duration": 0.001},
+    "domain": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
+    "materials": [dict(SOIL)],
+    "walls": [{"name": "floor", "point": [0.0, -0.04], "normal": [0.0, 1.0]}],
+    "particles": [{"x": 0.0, "y": 0.0, "radius": 0.002, "material": "soil"}],
+    "generators": [{"count": 3, "radius": 0.002, "material": "soil", "region": [[-0.02, -0.02], [0.02, 0.02]]}],
+    "phases": [{"name": "a", "duration": 0.001}],
+    "output": {"fps": 50.0},
+}
+
+junk = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12),
+                 st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+                 st.lists(st.floats(-1e3, 1e3), max_size=3), st.dictionaries(st.text(max_size=4), st.integers(), max_size=2))
+
+
+def _paths(d, prefix=()):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield prefix + (k,)
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield prefix + (i,)
+            yield from _paths(v, prefix + (i,))
+
+
+PATHS = list(_paths(VALID))
+
+
+@st.composite
+def malformed(draw):
+    import copy
+
+    d = copy.deepcopy(VALID)
+    for _ in range(draw(st.integers(1, 3))):
+        path = draw(st.sampled_from(PATHS))
+        node = d
+        try:
+            for p in path[:-1]:
+                node = node[p]
+            action = draw(st.sampled_from(["replace", "delete", "add"]))
+            if action == "replace":
+                node[path[-1]] = draw(junk)
+            elif action == "delete" and isinstance(node, dict):
+                del node[path[-1]]
+            elif isinstance(node, dict):
+                node[draw(st.text(min_size=1, max_size=6))] = draw(junk)
+        except (KeyError, IndexError, TypeError):
+            pass
+    return d
+
+
+def _to_toml(d) -> str:
+    import tomli_w
+
+    return tomli_w.dumps(d)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(d=malformed())
+def test_fuzzed_scenes_give_a_clean_error_or_pass(d, tmp_path, capsys):
+    path = tmp_path / "fuzz.toml"
+    try:
+        text = _to_toml(d)
+    except (TypeError, ValueError):
+        return  # not expressible in TOML (None, NaN keys...): a dict scene instead
+    path.write_text(text)
+    rc = main(["check", str(path)])
+    out = capsys.readouterr()
+    assert rc in (0, 2)
+    if rc == 2:
+        lines = out.err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("taichidem: error:")
+
+
+@settings(max_examples=150, deadline=None)
+@given(d=malformed())
+def test_fuzzed_dict_scenes_raise_only_scene_errors(d):
+    try:
+        sc = td.Scene.from_dict(d)
+        td.builder.build(sc)
+    except td.SceneError as e:
+        assert "\n" not in str(e)
