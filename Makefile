@@ -19,9 +19,11 @@ vulkan:
 	@if ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1 || ls /etc/vulkan/icd.d/*.json >/dev/null 2>&1; then :; \
 	elif command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
 	  echo "installing Mesa's Vulkan driver (mesa-vulkan-drivers) for offscreen rendering"; \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null) \
+	  || echo "note: installing mesa-vulkan-drivers failed: rendering is unavailable, the rest works"; \
 	elif command -v apt-get >/dev/null && command -v sudo >/dev/null; then \
-	  sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null; \
+	  (sudo -n apt-get update -qq && sudo -n DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null) \
+	  || echo "note: installing mesa-vulkan-drivers failed: rendering is unavailable, the rest works"; \
 	else echo "note: no Vulkan driver and no apt-get: rendering is unavailable (install a Vulkan driver)"; fi
 
 # the paper's two cases (spheres, then clusters), through the paper's protocol

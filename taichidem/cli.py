@@ -94,7 +94,10 @@ def cmd_run(args) -> int:
         if args.scene or args.set or args.precision:
             raise SceneError("--resume", "SCENE", "a resumed run continues its own scene",
                              "give either SCENE (a new run) or --resume DIR, not both, and no --set/--precision")
-        out = Path(args.out or args.resume)
+        if args.out and Path(args.out).resolve() != Path(args.resume).resolve():
+            raise SceneError("--out", args.out, "a resumed run writes into the folder it resumes (its frames, "
+                             "initial state and history are there)", "leave out --out, or copy the folder first")
+        out = Path(args.resume)
         sim = _load_checkpoint(Path(args.resume) / "checkpoint.npz", args.arch)
         scene, resume = sim.scene, sim.loaded_extra
     else:
@@ -104,7 +107,12 @@ def cmd_run(args) -> int:
         resolve_arch(args.arch)  # before the output folder is made
         out = Path(args.out) if args.out else Path("outputs") / scene.name
         sim, resume = None, None
-    render = scene.output.render if args.render is None else args.render
+    if args.render is not None:
+        render = args.render
+    elif resume is not None:  # as the interrupted run did (its --render, or its scene's)
+        render = resume["protocol"].get("render") is not None
+    else:
+        render = scene.output.render
     if render:
         check_vulkan()
     try:

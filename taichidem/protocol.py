@@ -146,7 +146,9 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
         from .simulation import InstabilityError
 
         if isinstance(e, InstabilityError) and out is not None:
-            sim.save(out / "last_good.npz", extra={"protocol": run.snapshot()})
+            # a state to inspect or continue with Simulation.load (not --resume: the protocol's
+            # progress stopped mid-chunk); the checkpoint, if any, stays as it was
+            sim.save(out / "last_good.npz", extra={"last_good": True, "initial": run.initial})
             e.args = (e.args[0] + f"; the last good state is in {out / 'last_good.npz'}"
                       + (f" (the last checkpoint, {out / 'checkpoint.npz'}, is kept)"
                          if (out / "checkpoint.npz").exists() else ""),)
@@ -255,8 +257,12 @@ class _Run:
 
     def _resume_render(self):
         rec, st, out = self.rec, self.render_state, self.out
+        # the layer bands of the uninterrupted run: the initial state's, or the built state's
+        b = self.sim.bodies
         if self.scene.output.render_from == "initial" and (out / "initial.npz").exists():
             rec.renderer.set_layers(_initial_state(out / "initial.npz", self.sim))
+        else:
+            rec.renderer.set_layers({"x": b.x, "radius": b.radius, "cluster": b.cluster})
         if st and st["active"]:
             rec.start(resume_frames=st["frames"], next_time=st["next_time"])
 
@@ -324,6 +330,9 @@ class _Run:
             self.done = None
             if k == self.init_at:
                 self.mark_initial()
+            if k + 1 < len(phases) and self.stop is not None and self.stop.hit:
+                self.phase = k + 1  # a Ctrl-C in the phase's last chunk: resume at the next phase
+                self._maybe_checkpoint()
         if bar is not None:
             bar.close()
         return self.finish()
@@ -348,9 +357,10 @@ class _Run:
         if rec is not None:
             rec.still("final.png")
             rec.skeleton_still()
+            rec.close()  # the movies and the GIF finished, so render_time_s counts them
             summary["frames"] = rec.frames
             summary["fps"], summary["movie_fps"] = scene.output.fps, scene.output.movie_fps
-            summary["render_time_s"] = rec.render_time_s  # included in wall_time_s (but closing the movies)
+            summary["render_time_s"] = rec.render_time_s  # included in wall_time_s
         summary["wall_time_s"] = _time.perf_counter() - self.wall0  # this process's (since a resume)
         summary["step_wall_time_s"] = sim.step_wall_s
         steps = sim.steps - self.steps0

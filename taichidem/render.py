@@ -128,6 +128,9 @@ class Renderer:
         try:
             self.window = ti.ui.Window("taichidem", self.size, show_window=show, vsync=False)
         except RuntimeError as e:
+            if show:
+                raise RenderError(f"cannot open a live window ({e}); fix: run it where there is a display "
+                                  f"(DISPLAY set) and Vulkan, or use --no-show to render to files") from None
             raise RenderError(f"rendering needs Vulkan ({e}); fix: {VULKAN_FIX}") from None
         self.canvas = self.window.get_canvas()
         n = b.n
@@ -509,10 +512,12 @@ class Recorder:
                                    bonds=self.o.skeleton_bonds, label=self.sim.scene.name)
 
     def close(self):
+        """Finish the movies (and the GIF) and free the window; a second call does nothing."""
         t0 = self._clock()
         try:
             for sink in (self.sinks or {}).values():
                 sink.close()
         finally:
+            self.sinks = None
             self.renderer.close()
             self.render_time_s += self._clock() - t0

@@ -165,7 +165,8 @@ def test_blowup_keeps_the_last_checkpoint(tmp_path, scene_file):
     assert rc == 1
     ck = td.Simulation.load(out / "checkpoint.npz")
     good = td.Simulation.load(out / "last_good.npz")
-    assert ck.time <= good.time and np.isfinite(good.state()["x"]).all()
+    assert ck.time < good.time and np.isfinite(good.state()["x"]).all()
+    assert "protocol" in ck.loaded_extra and "protocol" not in good.loaded_extra  # only the checkpoint resumes
 
 
 # ------------------------------------------------------------------ fuzzed scene input
@@ -254,3 +255,36 @@ def test_fuzzed_dict_scenes_raise_only_scene_errors(d):
         td.builder.build(sc)
     except td.SceneError as e:
         assert "\n" not in str(e)
+
+
+def test_resume_with_rendering_gives_the_same_movie(scene_file, tmp_path, vulkan):
+    from taichidem import protocol
+    from taichidem.media import read_movie
+
+    args = ["--quiet", "--render", "--set", "output.width_px=160", "--set", "output.fps=20"]
+    assert main(["run", str(scene_file), "--out", str(tmp_path / "whole")] + args) == 0
+    real = protocol._Run.checkpoint
+    calls = {"n": 0}
+
+    def crash_after_fourth(self):
+        real(self)
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise RuntimeError("simulated crash")
+
+    protocol._Run.checkpoint = crash_after_fourth
+    try:
+        with pytest.raises(RuntimeError):
+            main(["run", str(scene_file), "--out", str(tmp_path / "cut"), "--set", "output.checkpoint_every_s=0.1"]
+                 + args)
+    finally:
+        protocol._Run.checkpoint = real
+    assert td.Simulation.load(tmp_path / "cut" / "checkpoint.npz").time > 0.35  # cut during the collapse
+    assert main(["run", "--resume", str(tmp_path / "cut"), "--quiet"]) == 0
+    _same_run(tmp_path / "whole", tmp_path / "cut")
+    a, b = (read_movie(tmp_path / d / "collapse.mp4") for d in ("whole", "cut"))
+    assert len(a) == len(b) > 4
+    frames = sorted(p.name for p in (tmp_path / "whole" / "frames").glob("collapse_*.png"))
+    assert frames == sorted(p.name for p in (tmp_path / "cut" / "frames").glob("collapse_*.png"))
+    for name in frames:  # the same pictures, colours included
+        assert (tmp_path / "whole" / "frames" / name).read_bytes() == (tmp_path / "cut" / "frames" / name).read_bytes()

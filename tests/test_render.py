@@ -92,15 +92,17 @@ def test_cluster_drawn_as_one_grain():
 
 
 def test_skeleton_line_between_touching_particles_only():
-    # a and b overlap (a contact in compression), c is a diameter away from b
+    # a and b overlap (a contact in compression); c is 0.1 R from b: in b's neighbour list (within
+    # 2 R + skin), so the slot exists, but not touching
     ps = [{"x": -0.02, "y": 0.0, "radius": R_BIG}, {"x": -0.02 + 1.9 * R_BIG, "y": 0.0, "radius": R_BIG},
-          {"x": -0.02 + 4.5 * R_BIG, "y": 0.0, "radius": R_BIG}]
+          {"x": -0.02 + 4.0 * R_BIG, "y": 0.0, "radius": R_BIG}]
     # (Hertz: a force from the overlap itself; the paper's incremental law starts from zero)
     img, view, size, sim = draw(scene(ps, contact={"normal": "hertz"}), "skeleton", step=1)
     c = sim.contacts()
     assert len(c["i"]) == 1 and c["normal_force"][0] > 0
+    assert 2 in sim.fields.read(["nb_j"])["nb_j"][1]  # b lists c (half lists: the lower index lists)
     ab = (-0.02 + 0.95 * R_BIG, 0.0)
-    bc = (-0.02 + 3.2 * R_BIG, 0.0)
+    bc = (-0.02 + 2.95 * R_BIG, 0.0)
     assert close_to(color_at(img, view, size, *ab), render.COMPRESSION)
     assert close_to(color_at(img, view, size, *bc), render.BACKGROUND)
 

@@ -204,11 +204,12 @@ def test_boulder_1000_times_heavier_does_not_tunnel_through_the_bed():
 # ------------------------------------------------------------------ stiff bonds
 
 def test_stiff_bonds_keep_the_clusters_shape():
-    sc = pile(count=12, bonds={"stiffness": 100 * 614.0}).with_overrides(
-        ['generators.0.kind="clusters"'])
+    sc = pile(count=12).with_overrides(['generators.0.kind="clusters"'])
+    k_default = builder.default_bond_stiffness(sc, builder.build(sc))  # the contact's stiffness (Hertz tangent)
+    sc = sc.with_overrides([f"bonds.stiffness={100 * k_default}"])
     sim = td.Simulation(sc)
     b = sim.bodies
-    assert sim.config.bond_kn == pytest.approx(100 * 614.0)
+    assert sim.config.bond_kn == pytest.approx(100 * k_default)
     worst = 0.0
     for _ in range(40):  # 0.2 s: they fall, hit the floor and each other, settle
         sim.step(round(0.005 / sim.dt))
