@@ -1,0 +1,343 @@
+"""`taichidem study accuracy`: what accuracy costs in time, measured.
+
+For each setting (dt as a fraction of the critical estimate, precision, integrator, normal model)
+three problems with exact or reference answers:
+
+- impact: two equal particles meeting head-on, no damping, no friction, no gravity. Against
+  Hertz theory (m* = m/2, R* = R/2, v = the closing speed; Johnson, Contact Mechanics, 11.2):
+  peak overlap d = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5), peak force 4/3 E* sqrt(R*) d^(3/2),
+  contact time 2.9432 d / v, rebound at v. Each model is also held against its own exact
+  solution: the paper's secant stiffness used incrementally, dF = 4/3 E* sqrt(R* d) dd, is
+  Hertz with E* x 2/3 (F = 8/9 E* sqrt(R*) d^(3/2)); linear, d = v sqrt(m*/k), t = pi sqrt(m*/k).
+  The first is the model's error (what the law itself changes), the second the integration's.
+- column: a stack of particles resting on the floor under gravity, settled with damping; the
+  contact k-th from the top carries k m g, so its overlap is the law's inverse at that force.
+- collapse: a small granular collapse from one settled state; final height, runout and final
+  positions against the finest-dt f64 run of the same law and integrator.
+
+Kernels compile once per (precision, integrator, law) and problem: dt is a run-time argument,
+so a dt sweep only resets the state.
+"""
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import builder
+from .scene import Scene
+
+SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}  # paper Table 4.1
+R = 0.002  # m, paper Table 4.1
+PAPER_DT = 2e-6  # s, paper Table 4.1
+LINEAR_K = 500.0  # N/m: about the Hertz tangent stiffness of two paper particles at 1 % overlap
+IMPACT_SPEED = 0.5  # m/s closing speed
+
+
+@dataclass(frozen=True)
+class Setting:
+    normal: str
+    integrator: str
+    precision: str
+    dt_fraction: float  # of builder.critical_dt
+
+
+def _scene(particles, normal, integrator, precision, walls=(), gravity=(0.0, 0.0), damping="none",
+           friction=0.0, domain=((-0.05, -0.05), (0.05, 0.05))) -> Scene:
+    return Scene.from_dict({
+        "simulation": {"dt": 1e-6, "precision": precision, "gravity": list(gravity), "integrator": integrator},
+        "domain": {"min": list(domain[0]), "max": list(domain[1])},
+        "contact": {"normal": normal, "damping": damping, "friction": friction,
+                    **({"stiffness": LINEAR_K} if normal == "linear" else {})},
+        "materials": [SOIL], "walls": [dict(w) for w in walls],
+        "particles": [{"material": "soil", "radius": R, **p} for p in particles]})
+
+
+def _e_pair():
+    return 1.0 / (2 * (1 - SOIL["poisson_ratio"] ** 2) / SOIL["young_modulus"])
+
+
+def _e_wall():
+    return SOIL["young_modulus"] / (1 - SOIL["poisson_ratio"] ** 2)
+
+
+def _mass():
+    return 4.0 / 3.0 * math.pi * R**3 * SOIL["density"]
+
+
+def impact_theory(normal: str, hertz: bool = False) -> dict:
+    """Peak overlap (m), peak force (N), contact time (s), rebound speed (m/s) of the head-on
+    impact for a law's exact solution (or Hertz's, hertz=True)."""
+    m_star, r_star, v = _mass() / 2, R / 2, IMPACT_SPEED
+    if normal == "linear" and not hertz:
+        d = v * math.sqrt(m_star / LINEAR_K)
+        return {"overlap": d, "force": LINEAR_K * d, "time": math.pi * math.sqrt(m_star / LINEAR_K), "rebound": v}
+    e = _e_pair() * (2.0 / 3.0 if normal == "paper" and not hertz else 1.0)
+    d = (15 * m_star * v * v / (16 * e * math.sqrt(r_star))) ** 0.4
+    return {"overlap": d, "force": 4.0 / 3.0 * e * math.sqrt(r_star) * d**1.5, "time": 2.9432 * d / v, "rebound": v}
+
+
+def column_theory(normal: str, n: int) -> np.ndarray:
+    """Overlaps (m) of the contacts of a resting column of n, bottom (the floor's) first."""
+    m, g = _mass(), 9.81
+    out = []
+    for k in range(n, 0, -1):  # the floor carries n m g, the top pair m g
+        F = k * m * g
+        e, r = (_e_wall(), R) if k == n else (_e_pair(), R / 2)
+        if normal == "linear":
+            out.append(F / LINEAR_K)
+        else:
+            coeff = (8.0 / 9.0 if normal == "paper" else 4.0 / 3.0) * e * math.sqrt(r)
+            out.append((F / coeff) ** (2.0 / 3.0))
+    return np.array(out)
+
+
+class _Problem:
+    """One problem's Simulation for a (law, integrator, precision), reset for each dt."""
+
+    def __init__(self, scene: Scene):
+        from .simulation import Simulation
+
+        self.sim = Simulation(scene)
+        self.start = self.sim.fields.to_numpy()
+        self.crit = builder.critical_dt(scene, self.sim.bodies)
+
+    def reset(self, dt: float):
+        sim = self.sim
+        sim.fields.write(self.start)
+        sim.time, sim.steps, sim.step_wall_s, sim.dt = 0.0, 0, 0.0, dt
+
+
+def run_impact(p: _Problem, dt: float) -> dict:
+    p.reset(dt)
+    sim = p.sim
+    peak_d = peak_f = 0.0
+    t_on = t_off = None
+    for _ in range(int(4e-3 / dt) + 10):
+        sim.step(1)
+        c = sim.contacts()
+        touching = len(c["i"]) > 0 and c["overlap"][0] > 0
+        if touching:
+            peak_d = max(peak_d, float(c["overlap"][0]))
+            peak_f = max(peak_f, float(c["normal_force"][0]))
+            if t_on is None:
+                t_on = sim.time - dt
+        elif t_on is not None:
+            t_off = sim.time - dt
+            break
+    v = sim.state()["v"]
+    rebound = float(v[1, 0] - v[0, 0])
+    return {"overlap": peak_d, "force": peak_f, "time": (t_off or sim.time) - (t_on or 0.0), "rebound": rebound,
+            "steps": sim.steps, "step_wall_s": sim.step_wall_s}
+
+
+def _impact_scene(normal, integrator, precision):
+    gap = 0.2 * R
+    v = IMPACT_SPEED / 2
+    return _scene([{"x": -R - gap / 2, "y": 0.0, "vx": v}, {"x": R + gap / 2, "y": 0.0, "vx": -v}],
+                  normal, integrator, precision)
+
+
+def _column_scene(normal, integrator, precision, n=8):
+    # stacked touching (no overlap), settled by critical damping
+    ps = [{"x": 0.0, "y": R + 2 * R * k} for k in range(n)]
+    return _scene(ps, normal, integrator, precision, walls=[{"name": "floor", "point": [0, 0], "normal": [0, 1]}],
+                  gravity=(0.0, -9.81), damping="critical", domain=((-0.05, -0.01), (0.05, 0.05)))
+
+
+def run_column(p: _Problem, dt: float, normal: str) -> dict:
+    p.reset(dt)
+    sim = p.sim
+    sim.step(max(1, round(0.03 / dt)))
+    c = sim.contacts()
+    ybase = np.where(c["j"] < 0, -1.0, sim.state()["x"][c["i"], 1])  # floor contact first, then upwards
+    overlap = c["overlap"][np.argsort(ybase)]
+    theory = column_theory(normal, sim.config.n)
+    if len(overlap) != len(theory):
+        return {"column_error": float("inf")}
+    return {"column_error": float(np.max(np.abs(overlap - theory) / theory))}
+
+
+def _collapse_scene(normal, integrator, precision, count):
+    width = 0.02
+    return Scene.from_dict({
+        "simulation": {"dt": "auto", "precision": precision, "integrator": integrator, "seed": 5},
+        "domain": {"min": [-0.2, -0.01], "max": [0.22, 0.2]},
+        "contact": {"normal": normal, "friction": 0.05, **({"stiffness": LINEAR_K} if normal == "linear" else {})},
+        "materials": [SOIL],
+        "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]}, {"name": "left", "point": [0, 0], "normal": [1, 0]},
+                  {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
+        "generators": [{"count": count, "radius": R, "material": "soil", "region": [[0, 0], [width, 0.19]],
+                        "spacing": 1.1}]})
+
+
+class _Collapse(_Problem):
+    """The settled state (filled once per law, f64) collapsing for `duration` s."""
+
+    def __init__(self, scene: Scene, settled: dict, duration: float):
+        super().__init__(scene)
+        common = {k: v for k, v in settled.items() if k in self.sim.fields.layout and
+                  self.sim.fields.layout[k][1] == v.shape}
+        self.start = {**self.start, **common}
+        self.duration = duration
+        self.right = 0.02
+
+    def run(self, dt: float) -> dict:
+        self.reset(dt)
+        sim = self.sim
+        sim.remove_walls(["left", "right"])
+        sim.step(max(1, round(self.duration / dt)))
+        st = sim.state()
+        x, rad = st["x"], st["radius"]
+        return {"x": x, "height": float((x[:, 1] + rad).max()), "runout": float((x[:, 0] + rad).max() - self.right),
+                "steps": sim.steps, "step_wall_s": sim.step_wall_s, "n": sim.config.n}
+
+
+def settle(normal: str, count: int) -> dict:
+    """The collapse problem's initial state for a law: poured and settled in f64 (at dt = auto)."""
+    from .simulation import Simulation
+
+    sc = _collapse_scene(normal, "euler", "f64", count)
+    sim = Simulation(sc)
+    for _ in range(200):
+        sim.step(max(1, round(0.005 / sim.dt)))
+        if np.linalg.norm(sim.state()["v"], axis=1).max() < 1e-3:
+            break
+    return sim.fields.to_numpy()
+
+
+FULL = {"fractions": (0.008, 0.02, 0.053, 0.1, 0.25, 0.5, 1.0), "precisions": ("f32", "f64"),
+        "integrators": ("euler", "verlet"), "normals": ("paper", "hertz", "linear"), "count": 60, "duration": 0.2}
+QUICK = {"fractions": (0.008, 0.053, 0.25, 1.0), "precisions": ("f32", "f64"), "integrators": ("euler",),
+         "normals": ("paper", "hertz"), "count": 30, "duration": 0.05}
+
+COLUMNS = ["normal", "integrator", "precision", "dt_fraction", "dt_s", "impact_overlap_error", "impact_force_error",
+           "impact_time_error", "impact_rebound_error", "impact_force_vs_hertz", "column_overlap_error",
+           "collapse_height_error", "collapse_runout_error", "collapse_position_error_R", "collapse_wall_s",
+           "collapse_particle_steps_per_s", "impact_wall_s"]
+
+
+def sweep(plan: dict, progress=print) -> list[dict]:
+    """Every setting of the plan; rows with COLUMNS. Errors are relative unless named _R (in radii)."""
+    from .simulation import init_taichi
+
+    rows = []
+    settled = {normal: None for normal in plan["normals"]}
+    for precision in plan["precisions"]:  # Taichi re-initialises per precision: group by it
+        init_taichi("cpu", precision)
+        for normal, integrator in itertools.product(plan["normals"], plan["integrators"]):
+            if settled[normal] is None:
+                init_taichi("cpu", "f64")
+                settled[normal] = settle(normal, plan["count"])
+                init_taichi("cpu", precision)
+            imp = _Problem(_impact_scene(normal, integrator, precision))
+            col = _Problem(_column_scene(normal, integrator, precision))
+            coll = _Collapse(_collapse_scene(normal, integrator, precision, plan["count"]), settled[normal],
+                             plan["duration"])
+            own, hertz = impact_theory(normal), impact_theory(normal, hertz=True)
+            for frac in plan["fractions"]:
+                dt = frac * imp.crit
+                t0 = time.perf_counter()
+                r = run_impact(imp, dt)
+                t_imp = time.perf_counter() - t0
+                cr = run_column(col, frac * col.crit, normal)
+                cl = coll.run(frac * coll.crit)
+                rows.append({"normal": normal, "integrator": integrator, "precision": precision, "dt_fraction": frac,
+                             "dt_s": dt,
+                             **{f"impact_{k}_error": abs(r[k] - own[k]) / own[k] for k in ("overlap", "force", "time",
+                                                                                          "rebound")},
+                             "impact_force_vs_hertz": r["force"] / hertz["force"] - 1.0,
+                             "column_overlap_error": cr["column_error"], "_x": cl["x"],
+                             "_height": cl["height"], "_runout": cl["runout"], "collapse_wall_s": cl["step_wall_s"],
+                             "collapse_particle_steps_per_s": cl["n"] * cl["steps"] / max(cl["step_wall_s"], 1e-12),
+                             "impact_wall_s": t_imp})
+                progress(f"{normal:6s} {integrator:6s} {precision} dt {frac:g} x critical: impact force error "
+                         f"{rows[-1]['impact_force_error']:.2e}, column {cr['column_error']:.2e}")
+    # the collapse against the finest-dt f64 run of the same law and integrator
+    for normal, integrator in itertools.product(plan["normals"], plan["integrators"]):
+        group = [r for r in rows if r["normal"] == normal and r["integrator"] == integrator]
+        ref = min((r for r in group if r["precision"] == "f64"), key=lambda r: r["dt_fraction"])
+        for r in group:
+            r["collapse_height_error"] = abs(r["_height"] - ref["_height"]) / ref["_height"]
+            r["collapse_runout_error"] = abs(r["_runout"] - ref["_runout"]) / max(abs(ref["_runout"]), R)
+            r["collapse_position_error_R"] = float(np.sqrt(np.mean(np.sum((r["_x"] - ref["_x"]) ** 2, axis=1)))) / R
+    for r in rows:
+        for k in ("_x", "_height", "_runout"):
+            r.pop(k)
+    return rows
+
+
+def pareto(points) -> list[int]:
+    """Indices of the points (cost, error) that no other point beats on both."""
+    idx = []
+    for i, (c, e) in enumerate(points):
+        if not any((c2 <= c and e2 <= e) and (c2 < c or e2 < e) for c2, e2 in points):
+            idx.append(i)
+    return idx
+
+
+def write(rows, out_dir) -> dict:
+    """accuracy.csv, accuracy.md, accuracy.png in out_dir; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "accuracy.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    md = markdown(rows)
+    (out / "accuracy.md").write_text(md)
+    chart(rows, out / "accuracy.png")
+    return {"csv": out / "accuracy.csv", "md": out / "accuracy.md", "png": out / "accuracy.png"}
+
+
+def markdown(rows) -> str:
+    head = ("| law | integrator | precision | dt / critical | dt (s) | impact: overlap, force, time, rebound error | "
+            "force vs Hertz | column overlap error | collapse: height, runout error | positions (R) | "
+            "collapse wall (s) |")
+    lines = [head, "|" + " --- |" * 11]
+    for r in rows:
+        lines.append(f"| {r['normal']} | {r['integrator']} | {r['precision']} | {r['dt_fraction']:g} | {r['dt_s']:.2e} | "
+                     f"{r['impact_overlap_error']:.1e}, {r['impact_force_error']:.1e}, {r['impact_time_error']:.1e}, "
+                     f"{r['impact_rebound_error']:.1e} | {r['impact_force_vs_hertz']:+.3f} | "
+                     f"{r['column_overlap_error']:.1e} | {r['collapse_height_error']:.1e}, "
+                     f"{r['collapse_runout_error']:.1e} | {r['collapse_position_error_R']:.2f} | "
+                     f"{r['collapse_wall_s']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def chart(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    panels = [("impact_wall_s", "impact_force_error", "impact: peak force error against the law's exact solution"),
+              ("collapse_wall_s", "collapse_height_error", "collapse: final height error against the finest f64 run")]
+    for ax, (cx, ey, title) in zip(axes, panels):
+        pts = [(r[cx], max(r[ey], 1e-12)) for r in rows]
+        for r, (c, e) in zip(rows, pts):
+            ax.scatter(c, e, s=18, marker="o" if r["precision"] == "f64" else "x",
+                       color={"paper": "#c01a1a", "hertz": "#1a4dd8", "linear": "#2a9d3a"}[r["normal"]])
+        front = sorted((pts[i] for i in pareto(pts)))
+        ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=0.8, label="Pareto front")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel("relative error")
+        ax.set_title(title, fontsize=9)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], ls="", marker="o", color=c, label=n) for n, c in
+               (("paper", "#c01a1a"), ("hertz", "#1a4dd8"), ("linear", "#2a9d3a"))]
+    handles += [Line2D([], [], ls="", marker="o", color="k", label="f64"), Line2D([], [], ls="", marker="x", color="k", label="f32"),
+                Line2D([], [], ls="--", color="k", label="Pareto front")]
+    axes[1].legend(handles=handles, fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
