@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from . import builder
@@ -43,6 +44,10 @@ def _parser():
             s.add_argument("--render", action=argparse.BooleanOptionalAction, default=None,
                            help="draw the movies and stills (default: the scene's [output] render)")
             s.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint.npz is in DIR")
+    st = sub.add_parser("study", help="measured studies: `study accuracy` (what accuracy costs in time)")
+    st.add_argument("what", choices=["accuracy"])
+    st.add_argument("--quick", action="store_true", help="a few settings, about a minute (the CI smoke test)")
+    st.add_argument("--out", default=str(Path("outputs") / "study"), help="output folder (default outputs/study)")
     c = sub.add_parser("compare", help="compare two runs side by side (the paper's Case1 | Case2)")
     c.add_argument("run_a", help="output folder of a run (with summary.json)")
     c.add_argument("run_b")
@@ -193,13 +198,26 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from . import study
+
+    plan = study.QUICK if args.quick else study.FULL
+    t0 = time.perf_counter()
+    rows = study.sweep(plan, progress=lambda line: print(line, flush=True))
+    paths = study.write(rows, args.out)
+    print(paths["md"].read_text())
+    print(f"{len(rows)} settings in {time.perf_counter() - t0:.0f} s; written {paths['csv']}, {paths['md']}, "
+          f"{paths['png']}")
+    return 0
+
+
 def main(argv=None) -> int:
     try:
         args = _parser().parse_args(argv)
     except SystemExit as e:  # --help (0) or a usage error (2), already printed
         return int(e.code or 0)
     try:
-        return {"run": cmd_run, "check": cmd_check, "compare": cmd_compare}[args.command](args)
+        return {"run": cmd_run, "check": cmd_check, "compare": cmd_compare, "study": cmd_study}[args.command](args)
     except SceneError as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

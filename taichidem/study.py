@@ -15,6 +15,10 @@ three problems with exact or reference answers:
 - collapse: a small granular collapse from one settled state; final height, runout and final
   positions against the finest-dt f64 run of the same law and integrator.
 
+dt is a fraction of the critical estimate of the collapse scene (the paper's particles with the
+paper's critical damping, 3.76e-5 s), the same dt for all three problems: the paper's 2e-6 s is
+0.053 of it.
+
 Kernels compile once per (precision, integrator, law) and problem: dt is a run-time argument,
 so a dt sweep only resets the state.
 """
@@ -114,26 +118,31 @@ class _Problem:
 
 
 def run_impact(p: _Problem, dt: float) -> dict:
+    """Step through the impact; contact start and end are interpolated between steps from the gap
+    (so the contact time is not quantised to dt); the peaks are the largest seen at a step."""
     p.reset(dt)
     sim = p.sim
     peak_d = peak_f = 0.0
     t_on = t_off = None
+    prev = None  # (time, overlap) of the last step
     for _ in range(int(4e-3 / dt) + 10):
         sim.step(1)
-        c = sim.contacts()
-        touching = len(c["i"]) > 0 and c["overlap"][0] > 0
-        if touching:
-            peak_d = max(peak_d, float(c["overlap"][0]))
-            peak_f = max(peak_f, float(c["normal_force"][0]))
-            if t_on is None:
-                t_on = sim.time - dt
+        x = sim.state()["x"]
+        d = 2 * R - float(np.linalg.norm(x[1] - x[0]))
+        if d > 0:
+            peak_d = max(peak_d, d)
+            c = sim.contacts()
+            if len(c["i"]):
+                peak_f = max(peak_f, float(c["normal_force"][0]))
+            if t_on is None and prev is not None:
+                t_on = prev[0] + dt * (-prev[1]) / (d - prev[1])
         elif t_on is not None:
-            t_off = sim.time - dt
+            t_off = prev[0] + dt * prev[1] / (prev[1] - d)
             break
+        prev = (sim.time, d)
     v = sim.state()["v"]
-    rebound = float(v[1, 0] - v[0, 0])
-    return {"overlap": peak_d, "force": peak_f, "time": (t_off or sim.time) - (t_on or 0.0), "rebound": rebound,
-            "steps": sim.steps, "step_wall_s": sim.step_wall_s}
+    return {"overlap": peak_d, "force": peak_f, "time": (t_off or sim.time) - (t_on or 0.0),
+            "rebound": float(v[1, 0] - v[0, 0]), "steps": sim.steps, "step_wall_s": sim.step_wall_s}
 
 
 def _impact_scene(normal, integrator, precision):
@@ -153,7 +162,7 @@ def _column_scene(normal, integrator, precision, n=8):
 def run_column(p: _Problem, dt: float, normal: str) -> dict:
     p.reset(dt)
     sim = p.sim
-    sim.step(max(1, round(0.03 / dt)))
+    sim.step(max(1, round(0.3 / dt)))  # settled: kinetic energy below 1e-25 J (measured)
     c = sim.contacts()
     ybase = np.where(c["j"] < 0, -1.0, sim.state()["x"][c["i"], 1])  # floor contact first, then upwards
     overlap = c["overlap"][np.argsort(ybase)]
@@ -240,13 +249,14 @@ def sweep(plan: dict, progress=print) -> list[dict]:
             coll = _Collapse(_collapse_scene(normal, integrator, precision, plan["count"]), settled[normal],
                              plan["duration"])
             own, hertz = impact_theory(normal), impact_theory(normal, hertz=True)
+            crit = coll.crit  # one dt for all three: the damped estimate the paper's scenes get
             for frac in plan["fractions"]:
-                dt = frac * imp.crit
+                dt = frac * crit
                 t0 = time.perf_counter()
                 r = run_impact(imp, dt)
                 t_imp = time.perf_counter() - t0
-                cr = run_column(col, frac * col.crit, normal)
-                cl = coll.run(frac * coll.crit)
+                cr = run_column(col, dt, normal)
+                cl = coll.run(dt)
                 rows.append({"normal": normal, "integrator": integrator, "precision": precision, "dt_fraction": frac,
                              "dt_s": dt,
                              **{f"impact_{k}_error": abs(r[k] - own[k]) / own[k] for k in ("overlap", "force", "time",

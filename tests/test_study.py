@@ -1,0 +1,52 @@
+"""`taichidem study accuracy --quick` as a smoke test: the orders of the errors it finds."""
+import csv
+
+import pytest
+
+from taichidem import study
+from taichidem.cli import main
+
+
+@pytest.fixture(scope="module")
+def rows(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    assert main(["study", "accuracy", "--quick", "--out", str(out)]) == 0
+    for name in ("accuracy.csv", "accuracy.md", "accuracy.png"):
+        assert (out / name).stat().st_size > 0
+    with open(out / "accuracy.csv", newline="") as fh:
+        return [{k: (v if k in ("normal", "integrator", "precision") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
+def pick(rows, **kw):
+    return sorted((r for r in rows if all(r[k] == v for k, v in kw.items())), key=lambda r: r["dt_fraction"])
+
+
+def test_f64_at_the_smallest_dt_matches_theory(rows):
+    r = pick(rows, normal="hertz", precision="f64")[0]
+    for k in ("impact_overlap_error", "impact_force_error", "impact_time_error", "impact_rebound_error",
+              "column_overlap_error"):
+        assert r[k] < 1e-3, k
+
+
+def test_error_falls_as_dt_falls(rows):
+    for normal in ("paper", "hertz"):
+        errs = [r["impact_force_error"] for r in pick(rows, normal=normal, precision="f64")]
+        assert errs == sorted(errs) and errs[0] < errs[-1] / 10  # smallest dt first
+
+
+def test_the_paper_secant_scheme_is_hertz_with_two_thirds_the_modulus(rows):
+    # peak force against Hertz at the smallest dt: (2/3)^(2/5) - 1 = -0.150
+    r = pick(rows, normal="paper", precision="f64")[0]
+    assert r["impact_force_vs_hertz"] == pytest.approx((2 / 3) ** 0.4 - 1, abs=2e-3)
+    assert abs(pick(rows, normal="hertz", precision="f64")[0]["impact_force_vs_hertz"]) < 1e-3
+
+
+def test_collapse_reference_is_the_finest_f64_run(rows):
+    ref = pick(rows, normal="hertz", precision="f64")[0]
+    assert ref["collapse_height_error"] == 0 and ref["collapse_position_error_R"] == 0
+    assert max(r["collapse_height_error"] for r in rows) > 0
+
+
+def test_pareto_front():
+    assert study.pareto([(1, 5), (2, 1), (3, 3), (0.5, 10)]) == [0, 1, 3]
