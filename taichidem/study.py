@@ -168,8 +168,8 @@ def run_column(p: _Problem, dt: float, normal: str) -> dict:
     overlap = c["overlap"][np.argsort(ybase)]
     theory = column_theory(normal, sim.config.n)
     if len(overlap) != len(theory):
-        return {"column_error": float("inf")}
-    return {"column_error": float(np.max(np.abs(overlap - theory) / theory))}
+        return {"column_error": float("inf"), "step_wall_s": sim.step_wall_s}
+    return {"column_error": float(np.max(np.abs(overlap - theory) / theory)), "step_wall_s": sim.step_wall_s}
 
 
 def _collapse_scene(normal, integrator, precision, count):
@@ -228,7 +228,7 @@ QUICK = {"fractions": (0.008, 0.053, 0.25, 1.0), "precisions": ("f32", "f64"), "
 COLUMNS = ["normal", "integrator", "precision", "dt_fraction", "dt_s", "impact_overlap_error", "impact_force_error",
            "impact_time_error", "impact_rebound_error", "impact_force_vs_hertz", "column_overlap_error",
            "collapse_height_error", "collapse_runout_error", "collapse_position_error_R", "collapse_wall_s",
-           "collapse_particle_steps_per_s", "impact_wall_s"]
+           "collapse_particle_steps_per_s", "impact_wall_s", "column_wall_s"]
 
 
 def sweep(plan: dict, progress=print) -> list[dict]:
@@ -262,7 +262,7 @@ def sweep(plan: dict, progress=print) -> list[dict]:
                              **{f"impact_{k}_error": abs(r[k] - own[k]) / own[k] for k in ("overlap", "force", "time",
                                                                                           "rebound")},
                              "impact_force_vs_hertz": r["force"] / hertz["force"] - 1.0,
-                             "column_overlap_error": cr["column_error"], "_x": cl["x"],
+                             "column_overlap_error": cr["column_error"], "column_wall_s": cr["step_wall_s"], "_x": cl["x"],
                              "_height": cl["height"], "_runout": cl["runout"], "collapse_wall_s": cl["step_wall_s"],
                              "collapse_particle_steps_per_s": cl["n"] * cl["steps"] / max(cl["step_wall_s"], 1e-12),
                              "impact_wall_s": t_imp})
@@ -327,11 +327,13 @@ def chart(rows, path):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    panels = [("impact_wall_s", "impact_force_error", "impact: peak force error against the law's exact solution"),
-              ("collapse_wall_s", "collapse_height_error", "collapse: final height error against the finest f64 run")]
+    # (the collapse is not charted: it is chaotic, so its errors do not fall with dt; see the table)
+    panels = [("impact_wall_s", "impact_force_error", "two-body impact: peak force error against the law's exact solution"),
+              ("column_wall_s", "column_overlap_error", "resting column: overlap error against the law's statics")]
     for ax, (cx, ey, title) in zip(axes, panels):
-        pts = [(r[cx], max(r[ey], 1e-12)) for r in rows]
-        for r, (c, e) in zip(rows, pts):
+        keep = [r for r in rows if r[ey] > 0]
+        pts = [(r[cx], r[ey]) for r in keep]
+        for r, (c, e) in zip(keep, pts):
             ax.scatter(c, e, s=18, marker="o" if r["precision"] == "f64" else "x",
                        color={"paper": "#c01a1a", "hertz": "#1a4dd8", "linear": "#2a9d3a"}[r["normal"]])
         front = sorted((pts[i] for i in pareto(pts)))
