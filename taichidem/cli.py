@@ -46,6 +46,7 @@ def _parser():
             s.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint.npz is in DIR")
     st = sub.add_parser("study", help="measured studies: `study accuracy` (what accuracy costs in time)")
     st.add_argument("what", choices=["accuracy"])
+    st.add_argument("scene", nargs="?", help="study this scene's material and particle size (default: the paper's)")
     st.add_argument("--quick", action="store_true", help="a few settings, about a minute (the CI smoke test)")
     st.add_argument("--out", default=str(Path("outputs") / "study"), help="output folder (default outputs/study)")
     c = sub.add_parser("compare", help="compare two runs side by side (the paper's Case1 | Case2)")
@@ -202,8 +203,9 @@ def cmd_study(args) -> int:
     from . import study
 
     plan = study.QUICK if args.quick else study.FULL
+    scene = load_scene(args.scene) if args.scene else None
     t0 = time.perf_counter()
-    rows = study.sweep(plan, progress=lambda line: print(line, flush=True))
+    rows = study.sweep(plan, progress=lambda line: print(line, flush=True), scene=scene)
     paths = study.write(rows, args.out)
     print(paths["md"].read_text())
     print(f"{len(rows)} settings in {time.perf_counter() - t0:.0f} s; written {paths['csv']}, {paths['md']}, "

@@ -40,7 +40,43 @@ SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_rati
 R = 0.002  # m, paper Table 4.1
 PAPER_DT = 2e-6  # s, paper Table 4.1
 LINEAR_K = 500.0  # N/m: about the Hertz tangent stiffness of two paper particles at 1 % overlap
+FRICTION = 0.05  # paper Table 4.1 (the collapse; the impact and the column are frictionless)
 IMPACT_SPEED = 0.5  # m/s closing speed
+# The specimen above (material, radius, linear stiffness, friction) is the paper's; `specimen(scene)`
+# takes a scene's instead, and every problem's geometry is sized in radii.
+
+
+def specimen(scene: Scene) -> dict:
+    """The study's specimen from a scene: its first material, the radius of its first generator
+    (else of its first particle), its friction, and its linear stiffness (else the Hertz tangent
+    stiffness of two particles at 1 % overlap)."""
+    from .scene import SceneError
+
+    if not scene.materials:
+        raise SceneError(scene.source, "materials", "the study needs a material", "add a [[materials]] entry")
+    m = scene.materials[0]
+    radius = scene.generators[0].radius if scene.generators else scene.particles[0].radius
+    e_pair = 1.0 / (2 * (1 - m.poisson_ratio**2) / m.young_modulus)
+    k = scene.contact.stiffness or 2 * e_pair * math.sqrt(radius / 2 * 0.01 * radius / 2)
+    return {"SOIL": {"name": "soil", "density": m.density, "young_modulus": m.young_modulus,
+                     "poisson_ratio": m.poisson_ratio}, "R": radius, "LINEAR_K": float(k),
+            "FRICTION": scene.contact.friction}
+
+
+class _Specimen:
+    """Within the block, the module's specimen is the given one (the problems read it)."""
+
+    def __init__(self, values: dict | None):
+        self.values, self.saved = values or {}, {}
+
+    def __enter__(self):
+        g = globals()
+        self.saved = {k: g[k] for k in self.values}
+        g.update(self.values)
+
+    def __exit__(self, *exc):
+        globals().update(self.saved)
+        return False
 
 
 @dataclass(frozen=True)
@@ -52,7 +88,8 @@ class Setting:
 
 
 def _scene(particles, normal, integrator, precision, walls=(), gravity=(0.0, 0.0), damping="none",
-           friction=0.0, domain=((-0.05, -0.05), (0.05, 0.05))) -> Scene:
+           friction=0.0, domain=None) -> Scene:
+    domain = domain or ((-25 * R, -25 * R), (25 * R, 25 * R))
     return Scene.from_dict({
         "simulation": {"dt": 1e-6, "precision": precision, "gravity": list(gravity), "integrator": integrator},
         "domain": {"min": list(domain[0]), "max": list(domain[1])},
@@ -117,7 +154,7 @@ class _Problem:
         sim.time, sim.steps, sim.step_wall_s, sim.dt = 0.0, 0, 0.0, dt
 
 
-def run_impact(p: _Problem, dt: float) -> dict:
+def run_impact(p: _Problem, dt: float, expected_time: float) -> dict:
     """Step through the impact; contact start and end are interpolated between steps from the gap
     (so the contact time is not quantised to dt); the peaks are the largest seen at a step."""
     p.reset(dt)
@@ -125,7 +162,7 @@ def run_impact(p: _Problem, dt: float) -> dict:
     peak_d = peak_f = 0.0
     t_on = t_off = None
     prev = None  # (time, overlap) of the last step
-    for _ in range(int(4e-3 / dt) + 10):
+    for _ in range(int((0.2 * R / IMPACT_SPEED + 5 * expected_time) / dt) + 10):  # the approach, then the contact
         sim.step(1)
         x = sim.state()["x"]
         d = 2 * R - float(np.linalg.norm(x[1] - x[0]))
@@ -156,7 +193,7 @@ def _column_scene(normal, integrator, precision, n=8):
     # stacked touching (no overlap), settled by critical damping
     ps = [{"x": 0.0, "y": R + 2 * R * k} for k in range(n)]
     return _scene(ps, normal, integrator, precision, walls=[{"name": "floor", "point": [0, 0], "normal": [0, 1]}],
-                  gravity=(0.0, -9.81), damping="critical", domain=((-0.05, -0.01), (0.05, 0.05)))
+                  gravity=(0.0, -9.81), damping="critical", domain=((-25 * R, -5 * R), (25 * R, 25 * R)))
 
 
 def run_column(p: _Problem, dt: float, normal: str) -> dict:
@@ -173,15 +210,15 @@ def run_column(p: _Problem, dt: float, normal: str) -> dict:
 
 
 def _collapse_scene(normal, integrator, precision, count):
-    width = 0.02
+    width = 10 * R  # 2 cm for the paper's particles
     return Scene.from_dict({
         "simulation": {"dt": "auto", "precision": precision, "integrator": integrator, "seed": 5},
-        "domain": {"min": [-0.2, -0.01], "max": [0.22, 0.2]},
-        "contact": {"normal": normal, "friction": 0.05, **({"stiffness": LINEAR_K} if normal == "linear" else {})},
+        "domain": {"min": [-100 * R, -5 * R], "max": [width + 100 * R, 100 * R]},
+        "contact": {"normal": normal, "friction": FRICTION, **({"stiffness": LINEAR_K} if normal == "linear" else {})},
         "materials": [SOIL],
         "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]}, {"name": "left", "point": [0, 0], "normal": [1, 0]},
                   {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
-        "generators": [{"count": count, "radius": R, "material": "soil", "region": [[0, 0], [width, 0.19]],
+        "generators": [{"count": count, "radius": R, "material": "soil", "region": [[0, 0], [width, 95 * R]],
                         "spacing": 1.1}]})
 
 
@@ -194,7 +231,7 @@ class _Collapse(_Problem):
                   self.sim.fields.layout[k][1] == v.shape}
         self.start = {**self.start, **common}
         self.duration = duration
-        self.right = 0.02
+        self.right = 10 * R
 
     def run(self, dt: float) -> dict:
         self.reset(dt)
@@ -231,8 +268,14 @@ COLUMNS = ["normal", "integrator", "precision", "dt_fraction", "dt_s", "impact_o
            "collapse_particle_steps_per_s", "impact_wall_s", "column_wall_s"]
 
 
-def sweep(plan: dict, progress=print) -> list[dict]:
-    """Every setting of the plan; rows with COLUMNS. Errors are relative unless named _R (in radii)."""
+def sweep(plan: dict, progress=print, scene: Scene | None = None) -> list[dict]:
+    """Every setting of the plan; rows with COLUMNS. Errors are relative unless named _R (in radii).
+    scene: study its material and particle size (`specimen`) instead of the paper's."""
+    with _Specimen(specimen(scene) if scene is not None else None):
+        return _sweep(plan, progress)
+
+
+def _sweep(plan, progress) -> list[dict]:
     from .simulation import init_taichi
 
     rows = []
@@ -253,7 +296,7 @@ def sweep(plan: dict, progress=print) -> list[dict]:
             for frac in plan["fractions"]:
                 dt = frac * crit
                 t0 = time.perf_counter()
-                r = run_impact(imp, dt)
+                r = run_impact(imp, dt, own["time"])
                 t_imp = time.perf_counter() - t0
                 cr = run_column(col, dt, normal)
                 cl = coll.run(dt)

@@ -50,3 +50,23 @@ def test_collapse_reference_is_the_finest_f64_run(rows):
 
 def test_pareto_front():
     assert study.pareto([(1, 5), (2, 1), (3, 3), (0.5, 10)]) == [0, 1, 3]
+
+
+def test_a_scene_gives_its_material_and_size(tmp_path):
+    # ten times stiffer, half the size: the geometry follows the radius, theory still matches
+    from taichidem.scene import Scene
+
+    sc = Scene.from_dict({"materials": [{"name": "rock", "density": 2600.0, "young_modulus": 4.0e7,
+                                         "poisson_ratio": 0.25}],
+                          "contact": {"friction": 0.3},
+                          "generators": [{"count": 10, "radius": 0.001, "material": "rock",
+                                          "region": [[0.0, 0.0], [0.05, 0.05]]}]})
+    spec = study.specimen(sc)
+    assert spec["R"] == 0.001 and spec["SOIL"]["young_modulus"] == 4.0e7 and spec["FRICTION"] == 0.3
+    plan = {"fractions": (0.008, 0.25), "precisions": ("f64",), "integrators": ("euler",), "normals": ("hertz",),
+            "count": 12, "duration": 0.01}
+    rows = study.sweep(plan, progress=lambda line: None, scene=sc)
+    fine, coarse = rows
+    assert fine["impact_force_error"] < 1e-3 and fine["column_overlap_error"] < 1e-3
+    assert fine["impact_force_error"] < coarse["impact_force_error"]
+    assert study.R == 0.002  # the paper's specimen is back afterwards
