@@ -6,7 +6,7 @@ three problems with exact or reference answers:
 - impact: two equal particles meeting head-on, no damping, no friction, no gravity. Against
   Hertz theory (m* = m/2, R* = R/2, v = the closing speed; Johnson, Contact Mechanics, 11.2):
   peak overlap d = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5), peak force 4/3 E* sqrt(R*) d^(3/2),
-  contact time 2.9432 d / v, rebound at v. Each model is also held against its own exact
+  contact time 0.8 B(2/5, 1/2) d / v = 2.9433 d / v, rebound at v. Each model is also held against its own exact
   solution: the paper's secant stiffness used incrementally, dF = 4/3 E* sqrt(R* d) dd, is
   Hertz with E* x 2/3 (F = 8/9 E* sqrt(R*) d^(3/2)); linear, d = v sqrt(m*/k), t = pi sqrt(m*/k).
   The first is the model's error (what the law itself changes), the second the integration's.
@@ -16,8 +16,9 @@ three problems with exact or reference answers:
   positions against the finest-dt f64 run of the same law and integrator.
 
 dt is a fraction of the critical estimate of the collapse scene (the paper's particles with the
-paper's critical damping, 3.76e-5 s), the same dt for all three problems: the paper's 2e-6 s is
-0.053 of it.
+paper's critical damping, 3.76e-5 s; the linear law's own, 5.4e-5 s), the same dt for all three
+problems of a law: the paper's 2e-6 s is 0.053 of it. The impact's cost is its stepping time, one
+launch per step (so it is launch-bound); the column's, 1e6 steps in one call, is the fair cost.
 
 Kernels compile once per (precision, integrator, law) and problem: dt is a run-time argument,
 so a dt sweep only resets the state.
@@ -27,7 +28,6 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,7 +39,9 @@ from .scene import Scene
 SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}  # paper Table 4.1
 R = 0.002  # m, paper Table 4.1
 PAPER_DT = 2e-6  # s, paper Table 4.1
-LINEAR_K = 500.0  # N/m: about the Hertz tangent stiffness of two paper particles at 1 % overlap
+LINEAR_K = 2 * (1.0 / (2 * (1 - 0.28**2) / 4.0e6)) * 0.1 * R / 2  # N/m, 434: the Hertz tangent stiffness of
+# two paper particles at 1 % overlap, 2 E* sqrt(R* 0.01 R*) (as `specimen` takes for a scene)
+HERTZ_TIME = 0.8 * math.gamma(0.4) * math.gamma(0.5) / math.gamma(0.9)  # 2.9433: t = HERTZ_TIME d_max / v
 FRICTION = 0.05  # paper Table 4.1 (the collapse; the impact and the column are frictionless)
 IMPACT_SPEED = 0.5  # m/s closing speed
 # The specimen above (material, radius, linear stiffness, friction) is the paper's; `specimen(scene)`
@@ -57,7 +59,7 @@ def specimen(scene: Scene) -> dict:
     m = scene.materials[0]
     radius = scene.generators[0].radius if scene.generators else scene.particles[0].radius
     e_pair = 1.0 / (2 * (1 - m.poisson_ratio**2) / m.young_modulus)
-    k = scene.contact.stiffness or 2 * e_pair * math.sqrt(radius / 2 * 0.01 * radius / 2)
+    k = scene.contact.stiffness or 2 * e_pair * 0.1 * radius / 2  # 2 E* sqrt(R* 0.01 R*)
     return {"SOIL": {"name": "soil", "density": m.density, "young_modulus": m.young_modulus,
                      "poisson_ratio": m.poisson_ratio}, "R": radius, "LINEAR_K": float(k),
             "FRICTION": scene.contact.friction}
@@ -120,7 +122,7 @@ def impact_theory(normal: str, hertz: bool = False) -> dict:
         return {"overlap": d, "force": LINEAR_K * d, "time": math.pi * math.sqrt(m_star / LINEAR_K), "rebound": v}
     e = _e_pair() * (2.0 / 3.0 if normal == "paper" and not hertz else 1.0)
     d = (15 * m_star * v * v / (16 * e * math.sqrt(r_star))) ** 0.4
-    return {"overlap": d, "force": 4.0 / 3.0 * e * math.sqrt(r_star) * d**1.5, "time": 2.9432 * d / v, "rebound": v}
+    return {"overlap": d, "force": 4.0 / 3.0 * e * math.sqrt(r_star) * d**1.5, "time": HERTZ_TIME * d / v, "rebound": v}
 
 
 def column_theory(normal: str, n: int) -> np.ndarray:
@@ -295,9 +297,8 @@ def _sweep(plan, progress) -> list[dict]:
             crit = coll.crit  # one dt for all three: the damped estimate the paper's scenes get
             for frac in plan["fractions"]:
                 dt = frac * crit
-                t0 = time.perf_counter()
                 r = run_impact(imp, dt, own["time"])
-                t_imp = time.perf_counter() - t0
+                t_imp = r["step_wall_s"]
                 cr = run_column(col, dt, normal)
                 cl = coll.run(dt)
                 rows.append({"normal": normal, "integrator": integrator, "precision": precision, "dt_fraction": frac,
