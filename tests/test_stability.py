@@ -84,35 +84,13 @@ def test_cli_reports_the_blowup_in_one_line_and_exit_1(tmp_path, capsys):
     from taichidem.cli import main
 
     crit = builder.critical_dt(pile(), builder.build(pile()))
-    path = tmp_path / "pile.toml"
-    import tomllib  # noqa: F401  (the scene goes through TOML, as a user's would)
+    import tomli_w
 
-    raw = pile(10 * crit, "hertz").raw
-    path.write_text(_toml(raw))
+    path = tmp_path / "pile.toml"  # the scene goes through TOML, as a user's would
+    path.write_text(tomli_w.dumps(pile(10 * crit, "hertz").raw))
     rc = main(["run", str(path), "--force", "--quiet", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1 and len(err) == 1 and "non-finite at step" in err[0] and "likely cause" in err[0]
-
-
-def _toml(d) -> str:
-    def val(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return f'"{v}"'
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        return repr(v)
-
-    lines = [f"name = {val(d['name'])}"]
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines += [f"[{k}]"] + [f"{a} = {val(b)}" for a, b in v.items()]
-    for k, v in d.items():
-        if isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines += [f"[[{k}]]"] + [f"{a} = {val(b)}" for a, b in item.items()]
-    return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------ heavy initial overlap
