@@ -15,6 +15,14 @@ X264_FAST = ["-preset", "veryfast"]
 GIF_MAX_FRAMES = 60
 
 
+def mp4_writer(path, fps: float):
+    """An H.264 mp4 writer (imageio-ffmpeg) at fps frames per second of playback."""
+    import imageio.v2 as imageio
+
+    return imageio.get_writer(path, fps=fps, codec="libx264", quality=7, pixelformat="yuv420p",
+                              macro_block_size=16, ffmpeg_log_level="error", output_params=X264_FAST)
+
+
 def save_png(path, rgb):
     from PIL import Image
 
@@ -29,17 +37,13 @@ class FrameSink:
                  resume: int = 0):
         """resume: a resumed run's movie starts with the first `resume` PNG frames already on disk
         (those there are: with frames = false, it starts afresh at the resume point)."""
-        import imageio.v2 as imageio
-
         self.out, self.name, self.fps = Path(out_dir), name, movie_fps
         self.keep_frames, self.gif = keep_frames, gif
         if keep_frames:
             (self.out / "frames").mkdir(parents=True, exist_ok=True)
         self.count = 0
         self._small = []
-        self._writer = imageio.get_writer(self.out / f"{name}.mp4", fps=movie_fps, codec="libx264",
-                                          quality=7, pixelformat="yuv420p", macro_block_size=16,
-                                          ffmpeg_log_level="error", output_params=X264_FAST)
+        self._writer = mp4_writer(self.out / f"{name}.mp4", movie_fps)
         if resume:
             from PIL import Image
 
@@ -127,14 +131,11 @@ def stack_images(paths, labels, out_path):
 def stack_movies(paths, labels, out_path, fps: float, gif_path=None):
     """One movie of several, frame by frame; a shorter one holds its last frame. gif_path: also a
     small GIF preview."""
-    import imageio.v2 as imageio
-
     movies = [read_movie(p) for p in paths]
     n = max(len(m) for m in movies)
     step = max(1, -(-n // GIF_MAX_FRAMES))
     small = []
-    with imageio.get_writer(out_path, fps=fps, codec="libx264", quality=7, pixelformat="yuv420p",
-                            macro_block_size=16, ffmpeg_log_level="error", output_params=X264_FAST) as w:
+    with mp4_writer(out_path, fps) as w:
         for k in range(n):
             frame = stack([m[min(k, len(m) - 1)] for m in movies], labels)
             w.append_data(frame)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import builder
+from .simulation import InstabilityError
 
 HISTORY_COLUMNS = ["time_s", "phase", "kinetic_energy_J", "contacts", "bonds_in_tension", "max_speed_m_s",
                    "probe_max_normal_force_N", "probe_min_normal_force_N", "probe_sum_normal_force_N"]
@@ -142,10 +143,8 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
         with stop:
             run.stop = stop
             return run.go()
-    except Exception as e:
-        from .simulation import InstabilityError
-
-        if isinstance(e, InstabilityError) and out is not None:
+    except InstabilityError as e:
+        if out is not None:
             # a state to inspect or continue with Simulation.load (not --resume: the protocol's
             # progress stopped mid-chunk); the checkpoint, if any, stays as it was
             sim.save(out / "last_good.npz", extra={"last_good": True, "initial": run.initial})

@@ -150,16 +150,13 @@ class Renderer:
         nw = max(len(b.wall_names), 1)
         self.wall_verts = ti.Vector.field(2, ti.f32)
         fb.dense(ti.i, 2 * nw).place(self.wall_verts)
-        # skeleton lines, one buffer per width class; room for 3 lines per particle (a 2D packing
-        # has at most about 3 contacts per particle) plus the bonds, regrown if ever short
-        self.capacity = 3 * n + len(b.bonds) + 16
-        self.seg = [ti.Vector.field(2, ti.f32) for _ in CLASS_WIDTH_PX]
-        self.seg_color = [ti.Vector.field(3, ti.f32) for _ in CLASS_WIDTH_PX]
-        for s, c in zip(self.seg, self.seg_color):
-            fb.dense(ti.i, 2 * self.capacity).place(s, c)
         self.seg_count = ti.field(ti.i32)
         fb.dense(ti.i, len(CLASS_WIDTH_PX)).place(self.seg_count)
         self._tree = fb.finalize()
+        # skeleton lines, one buffer per width class; room for 3 lines per particle (a 2D packing
+        # has at most about 3 contacts per particle) plus the bonds, regrown if ever short
+        self._seg_tree = None
+        self._alloc_segments(3 * n + len(b.bonds) + 16)
         import matplotlib
 
         self.lut.from_numpy(matplotlib.colormaps["viridis"](np.linspace(0, 1, 256))[:, :3].astype(np.float32))
@@ -344,15 +341,22 @@ class Renderer:
             cv.lines(self.wall_verts, self.wall_width, color=WALL)
 
     def _grow(self, need: int):
-        """More room for skeleton lines: a new buffer set (rare: only past 3 contacts/particle)."""
+        """More room for skeleton lines (rare: only past 3 contacts per particle)."""
+        self._alloc_segments(2 * need)
+        self._kernels_for = None  # the kernels close over the buffers
+
+    def _alloc_segments(self, capacity: int):
+        """The skeleton's line buffers (vertices and colours per width class), in their own tree so
+        that growing them frees the old ones."""
+        if self._seg_tree is not None:
+            self._seg_tree.destroy()
         fb = ti.FieldsBuilder()
-        self.capacity = 2 * need
+        self.capacity = capacity
         self.seg = [ti.Vector.field(2, ti.f32) for _ in CLASS_WIDTH_PX]
         self.seg_color = [ti.Vector.field(3, ti.f32) for _ in CLASS_WIDTH_PX]
-        for s, c in zip(self.seg, self.seg_color):
-            fb.dense(ti.i, 2 * self.capacity).place(s, c)
-        self._grown = fb.finalize()
-        self._kernels_for = None
+        for seg, col in zip(self.seg, self.seg_color):
+            fb.dense(ti.i, 2 * capacity).place(seg, col)
+        self._seg_tree = fb.finalize()
 
     def _walls(self):
         """The walls that are on, as segments clipped to the view (canvas coordinates)."""
@@ -406,9 +410,12 @@ class Renderer:
         return np.asarray(im)
 
     def close(self):
+        """Free the window and the renderer's fields; a second call does nothing."""
         if self.window is not None:
             self.window.destroy()
             self.window = None
+            self._tree.destroy()
+            self._seg_tree.destroy()
 
 
 def check_vulkan():
@@ -440,7 +447,6 @@ class Recorder:
 
         self._clock = time.perf_counter
         t0 = self._clock()
-        check_vulkan()
         self.sim, self.out, self.o = sim, Path(out_dir), output
         self.renderer = Renderer(sim, view=output.view, width_px=output.width_px, color_by=output.color_by,
                                  layers=output.layers, speed_scale_m_s=output.speed_scale,

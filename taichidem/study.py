@@ -28,7 +28,6 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +37,6 @@ from .scene import Scene
 
 SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}  # paper Table 4.1
 R = 0.002  # m, paper Table 4.1
-PAPER_DT = 2e-6  # s, paper Table 4.1
 LINEAR_K = 2 * (1.0 / (2 * (1 - 0.28**2) / 4.0e6)) * 0.1 * R / 2  # N/m, 434: the Hertz tangent stiffness of
 # two paper particles at 1 % overlap, 2 E* sqrt(R* 0.01 R*) (as `specimen` takes for a scene)
 HERTZ_TIME = 0.8 * math.gamma(0.4) * math.gamma(0.5) / math.gamma(0.9)  # 2.9433: t = HERTZ_TIME d_max / v
@@ -79,14 +77,6 @@ class _Specimen:
     def __exit__(self, *exc):
         globals().update(self.saved)
         return False
-
-
-@dataclass(frozen=True)
-class Setting:
-    normal: str
-    integrator: str
-    precision: str
-    dt_fraction: float  # of builder.critical_dt
 
 
 def _scene(particles, normal, integrator, precision, walls=(), gravity=(0.0, 0.0), damping="none",
