@@ -1,5 +1,6 @@
 """Guards on every run: checkpoints and --resume (bit-identical), Ctrl-C, determinism, fuzzed
 scene input."""
+import contextlib
 import json
 import os
 import signal
@@ -79,6 +80,28 @@ def _same_run(a: Path, b: Path):
     assert (a / "history.csv").read_text() == (b / "history.csv").read_text()
 
 
+@contextlib.contextmanager
+def crash_after_checkpoint(n: int):
+    """Within the block, a run raises RuntimeError("simulated crash") right after writing its
+    n-th checkpoint (as a crash would, with that checkpoint on disk)."""
+    from taichidem import protocol
+
+    real = protocol._Run.checkpoint
+    calls = {"n": 0}
+
+    def checkpoint_then_crash(self):
+        real(self)
+        calls["n"] += 1
+        if calls["n"] == n:
+            raise RuntimeError("simulated crash")
+
+    protocol._Run.checkpoint = checkpoint_then_crash
+    try:
+        yield
+    finally:
+        protocol._Run.checkpoint = real
+
+
 @pytest.fixture
 def scene_file(tmp_path):
     p = tmp_path / "guarded.toml"
@@ -95,24 +118,9 @@ def test_same_scene_twice_gives_identical_final_states(scene_file, tmp_path):
 def test_resume_from_a_checkpoint_is_bit_identical(scene_file, tmp_path):
     assert main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "whole")]) == 0
     # the same run, checkpointing every 0.1 s of simulated time and cut off after the third
-    from taichidem import protocol
-
-    calls = {"n": 0}
-    real = protocol._Run.checkpoint
-
-    def crash_after_third(self):
-        real(self)
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise RuntimeError("simulated crash")
-
-    protocol._Run.checkpoint = crash_after_third
-    try:
-        with pytest.raises(RuntimeError, match="simulated crash"):
-            main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "cut"),
-                  "--set", "output.checkpoint_every_s=0.1"])
-    finally:
-        protocol._Run.checkpoint = real
+    with crash_after_checkpoint(3), pytest.raises(RuntimeError, match="simulated crash"):
+        main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "cut"),
+              "--set", "output.checkpoint_every_s=0.1"])
     assert not (tmp_path / "cut" / "final.npz").exists()
     saved = td.Simulation.load(tmp_path / "cut" / "checkpoint.npz")
     assert 0.25 < saved.time < 0.35  # mid-run (the fill ends at rest, before 0.3 s)
@@ -258,27 +266,13 @@ def test_fuzzed_dict_scenes_raise_only_scene_errors(d):
 
 
 def test_resume_with_rendering_gives_the_same_movie(scene_file, tmp_path, vulkan):
-    from taichidem import protocol
     from taichidem.media import read_movie
 
     args = ["--quiet", "--render", "--set", "output.width_px=160", "--set", "output.fps=20"]
     assert main(["run", str(scene_file), "--out", str(tmp_path / "whole")] + args) == 0
-    real = protocol._Run.checkpoint
-    calls = {"n": 0}
-
-    def crash_after_fourth(self):
-        real(self)
-        calls["n"] += 1
-        if calls["n"] == 4:
-            raise RuntimeError("simulated crash")
-
-    protocol._Run.checkpoint = crash_after_fourth
-    try:
-        with pytest.raises(RuntimeError):
-            main(["run", str(scene_file), "--out", str(tmp_path / "cut"), "--set", "output.checkpoint_every_s=0.1"]
-                 + args)
-    finally:
-        protocol._Run.checkpoint = real
+    with crash_after_checkpoint(4), pytest.raises(RuntimeError, match="simulated crash"):
+        main(["run", str(scene_file), "--out", str(tmp_path / "cut"), "--set", "output.checkpoint_every_s=0.1"]
+             + args)
     assert td.Simulation.load(tmp_path / "cut" / "checkpoint.npz").time > 0.35  # cut during the collapse
     assert main(["run", "--resume", str(tmp_path / "cut"), "--quiet"]) == 0
     _same_run(tmp_path / "whole", tmp_path / "cut")
