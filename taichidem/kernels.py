@@ -67,7 +67,7 @@ class Config:
 
 # State that a step changes (and a snapshot saves); everything else is fixed model data.
 STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", "c_touch", "c_en", "c_fn",
-         "c_es", "c_fs", "b_es", "b_em", "b_fn", "b_fs", "rebuild", "moved_far")
+         "c_es", "c_fs", "b_es", "b_em", "b_fn", "b_fs", "rebuild", "moved_far", "list_builds")
 
 
 # Fields that never travel to numpy: per-step scratch, and the cell grid (rebuilt from x).
@@ -152,6 +152,7 @@ class Fields:
         add("moved_far", ti.i32, (1,))
         add("overflow", ti.i32, (1,))
         add("bad", ti.i32, (1,))  # the lowest particle whose state went non-finite (n: none)
+        add("list_builds", ti.i32, (1,))  # neighbour-list rebuilds so far (LAMMPS's "Neighbor list builds")
         self._tree = fb.finalize()
         self.state_names = [nm for nm in STATE if nm in self.names]
         self._make_backup()
@@ -628,6 +629,7 @@ def make_kernels(cfg: Config, f: Fields):
             f.phi[i] = f.phi_new[i]
         ti.loop_config(serialize=True)
         for _ in range(1):
+            f.list_builds[0] += f.rebuild[0]
             f.rebuild[0] = f.moved_far[0]
             f.moved_far[0] = 0
 

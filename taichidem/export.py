@@ -1,0 +1,223 @@
+"""Export a scene to LAMMPS (`taichidem export lammps SCENE`): the same particles, walls, contact
+law and protocol as a LAMMPS input deck and data file, for scenes that outgrow one machine
+(LAMMPS runs the deck with MPI on a cluster) and for the side-by-side benchmark
+(benchmarks/vs_lammps.py).
+
+What maps (LAMMPS 29 Sep 2021, the Debian package; `pair_style granular`):
+- spheres of any radius and material: atom_style sphere, one atom type per material; mass
+  4/3 pi R^3 rho (LAMMPS's, also in 2D; taichidem's too), inertia 2/5 m R^2 (`fix nve/sphere`;
+  "disk" inertia: `fix nve/sphere disc`);
+- normal "hertz": `hertz/material` with E* and R* as taichidem's, per pair of types written out
+  (no reliance on LAMMPS's mixing); "linear": `hooke` with the given stiffness;
+- damping "restitution": `tsuji`, with LAMMPS's coefficient chosen so that its dashpot
+  alpha sqrt(m_eff k_n) equals taichidem's beta sqrt(m_d K) (see `tsuji_cor`), the tension cut-off
+  as `limit_damping`; "none": velocity damping 0;
+- shear: `mindlin/force` (the elastic shear force kept incrementally, as taichidem does) with
+  k_t = K_s / a, the dashpot sqrt(K_s/K_n) of the normal one, Coulomb friction mu;
+- walls (half-planes): `fix wall/gran/region` on `region plane`, one per wall and material;
+  removing walls in a phase: `unfix`;
+- gravity, 2D (`dimension 2`, `fix enforce2d`), dt, the phases: `run` for a duration, and
+  "until rest" as `fix halt` on the largest speed, checked every rest_check_interval.
+
+What does not map (written as the nearest LAMMPS setting and listed in the deck's header):
+- normal "paper" (the paper's incremental K = 4a/(3k) law): written as `hertz/material`;
+- damping "critical" (eta = 2 sqrt(m K_tangent)): no LAMMPS dashpot reaches it; written as
+  `tsuji` with restitution 0 (alpha = 1.27, about half of it);
+- clusters (bonded members): exported as free spheres; in LAMMPS use `fix rigid/small` with
+  molecule IDs for rigid clumps;
+- integrator "euler" (semi-implicit Euler): LAMMPS integrates with velocity Verlet;
+- precision f32: LAMMPS computes in double.
+
+LAMMPS 29 Sep 2021's `wall/gran` with `hertz/material` takes E_eff = E_w / (2 (1 - nu_w)) for a wall
+of modulus E_w (measured: the rest overlap of one sphere on the floor, three Poisson ratios);
+the deck gives E_w = 2 (1 - nu) E* so that the wall is taichidem's rigid wall, E* = E / (1 - nu^2).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import builder
+from .laws import restitution_beta
+from .scene import Scene
+
+LAMMPS_VERSION = "29 Sep 2021 (Debian package lammps 20220106)"
+
+
+def tsuji_alpha(e: float) -> float:
+    """LAMMPS's tsuji dashpot factor alpha(e) (its polynomial fit), dimensionless."""
+    return (1.2728 - 4.2783 * e + 11.087 * e**2 - 22.348 * e**3 + 27.467 * e**4 - 18.022 * e**5
+            + 4.8218 * e**6)
+
+
+def tsuji_cor(alpha: float) -> float:
+    """The restitution coefficient to give LAMMPS's tsuji damping so that its factor is `alpha`
+    (alpha(e) falls from 1.27 at e = 0 to 0 at e = 1; bisection). Clamped to [0, 1]."""
+    if alpha >= tsuji_alpha(0.0):
+        return 0.0
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if tsuji_alpha(mid) > alpha:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _f(x: float) -> str:
+    return f"{x:.10g}"
+
+
+def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt: float | None = None,
+                steps: int | None = None, dump_final: str = "final.dump") -> dict:
+    """Write `in.<scene>.lmp` and `<scene>.data` to out_dir. `bodies`: the particles to start from
+    (default the scene's built initial state); `dt` (s) and `steps`: one run of that many steps
+    instead of the scene's phases. Returns {"deck", "data", "unmapped": [...]}."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    b = bodies if bodies is not None else builder.build(scene)
+    c, fx, sim = scene.contact, scene.effects, scene.simulation
+    unmapped = []
+    if c.normal == "paper":
+        unmapped.append("normal = \"paper\" (incremental K = 4a/(3k)): written as hertz/material (exact Hertz)")
+    if fx.damping and c.damping == "critical":
+        unmapped.append("damping = \"critical\" (2 sqrt(m K)): written as tsuji with restitution 0 (alpha 1.27)")
+    if fx.bonds and len(b.bonds):
+        unmapped.append(f"{len(np.unique(b.cluster[b.cluster >= 0]))} clusters: exported as free spheres "
+                        "(use fix rigid/small with molecule IDs for rigid clumps)")
+    if sim.integrator == "euler":
+        unmapped.append("integrator = \"euler\": LAMMPS integrates with velocity Verlet")
+    if sim.precision == "f32":
+        unmapped.append("precision = \"f32\": LAMMPS computes in double")
+    if c.shear_ratio is not None and c.normal != "linear":
+        pass  # an explicit K_s/K_n maps exactly (k_t is written out)
+
+    # ---- data file: one atom type per material used
+    used = sorted(set(int(m) for m in b.material))
+    type_of = {m: k + 1 for k, m in enumerate(used)}
+    mats = [scene.materials[m] for m in used]
+    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
+    zr = float(b.radius.max())
+    data = out / f"{scene.name}.data"
+    dens = b.mass / (4.0 / 3.0 * math.pi * b.radius**3)  # LAMMPS's rmass = 4/3 pi r^3 density
+    with open(data, "w") as fh:
+        fh.write(f"LAMMPS data file written by taichidem export lammps, scene {scene.name}\n\n")
+        fh.write(f"{b.n} atoms\n{len(used)} atom types\n\n")
+        fh.write(f"{_f(x0)} {_f(x1)} xlo xhi\n{_f(y0)} {_f(y1)} ylo yhi\n{_f(-zr)} {_f(zr)} zlo zhi\n\n")
+        fh.write("Atoms # sphere\n\n")
+        for i in range(b.n):
+            fh.write(f"{i + 1} {type_of[int(b.material[i])]} {_f(2 * b.radius[i])} {_f(dens[i])} "
+                     f"{_f(b.x[i, 0])} {_f(b.x[i, 1])} 0\n")
+        if np.any(b.v) or np.any(b.omega):
+            fh.write("\nVelocities\n\n")
+            for i in range(b.n):
+                fh.write(f"{i + 1} {_f(b.v[i, 0])} {_f(b.v[i, 1])} 0 0 0 {_f(b.omega[i])}\n")
+
+    # ---- contact coefficients, per pair of types and per (wall, type)
+    def e_star(ma, mb=None):
+        ca = (1 - ma.poisson_ratio**2) / ma.young_modulus
+        cb = 0.0 if mb is None else (1 - mb.poisson_ratio**2) / mb.young_modulus
+        return 1.0 / (ca + cb)
+
+    def shear_ratio(ma, mb=None):
+        if c.shear_ratio is not None:
+            return c.shear_ratio
+        r = lambda m: 2 * (1 - m.poisson_ratio) / (2 - m.poisson_ratio)
+        return r(ma) if mb is None else 0.5 * (r(ma) + r(mb))
+
+    def coeffs(Es, ratio, wall, nu):
+        """The model words of one pair_coeff / wall fix: normal, damping, tangential."""
+        mu = c.friction if fx.friction else 0.0
+        if fx.damping and c.damping == "restitution":
+            beta = restitution_beta(c.normal, c.restitution)
+            # taichidem's pair dashpot mass: the harmonic mean (2 x LAMMPS's reduced m_eff) or the
+            # reduced mass; a wall's: the particle's mass, as LAMMPS's m_eff
+            mass_factor = 1.0 if (wall or c.damping_mass == "reduced") else 2.0
+            damp = ("tsuji", tsuji_cor(beta * math.sqrt(mass_factor)))
+        elif fx.damping and c.damping == "critical":
+            damp = ("tsuji", 0.0)
+        else:
+            damp = ("velocity", 0.0)
+        if c.normal == "linear":
+            normal = f"hooke {_f(c.stiffness)} {_f(damp[1])}"
+            kt = ratio * c.stiffness
+            tang = f"linear_history {_f(kt)} {_f(math.sqrt(ratio))} {_f(mu)}"
+        else:
+            E_given = 2 * (1 - nu) * Es if wall else 2 * (1 - nu**2) * Es  # LAMMPS mixes these back to Es
+            normal = f"hertz/material {_f(E_given)} {_f(damp[1])} {_f(nu)}"
+            # K_n / a: 2 E* (hertz, the tangent); the paper law's secant 4/3 E*
+            kt = ratio * (2.0 if c.normal == "hertz" else 4.0 / 3.0) * Es
+            tang = f"mindlin/force {_f(kt)} {_f(math.sqrt(ratio))} {_f(mu)}"
+        if not fx.friction or c.friction == 0:
+            tang = "linear_nohistory 0 0"
+        return f"{normal} damping {damp[0]} tangential {tang} limit_damping"
+
+    lines = [f"# LAMMPS input deck written by taichidem export lammps (for LAMMPS {LAMMPS_VERSION})",
+             f"# scene {scene.name} ({scene.source}): {b.n} particles, {len(b.wall_names)} walls"]
+    lines += [f"# not the same as taichidem: {u}" for u in unmapped] or ["# every feature of this scene maps"]
+    lines += ["units si", "dimension 2", "atom_style sphere", "atom_modify map array",
+              "boundary f f p", "comm_modify vel yes", f"read_data {data.name}",
+              "thermo_modify lost ignore",  # a particle leaving the domain is dropped (taichidem keeps it)
+              f"neighbor {_f(0.25 * float(b.radius.min()))} bin", "neigh_modify delay 0 every 1 check yes",
+              "pair_style granular"]
+    for a in range(len(used)):
+        for bb in range(a, len(used)):
+            ma, mb = mats[a], mats[bb]
+            # LAMMPS mixes hertz/material E, nu of identical types to E / (2 (1 - nu^2)); for unlike
+            # types the written E and nu are those that give taichidem's E* (nu the mean)
+            nu = ma.poisson_ratio if a == bb else 0.5 * (ma.poisson_ratio + mb.poisson_ratio)
+            lines.append(f"pair_coeff {a + 1} {bb + 1} {coeffs(e_star(ma, mb), shear_ratio(ma, mb), False, nu)}")
+    for k, m in enumerate(mats):
+        lines.append(f"group mat{k + 1} type {k + 1}")
+    for w, name in enumerate(b.wall_names):
+        (px, py), (nx, ny) = b.wall_point[w], b.wall_normal[w]
+        lines.append(f"region wall_{name} plane {_f(px)} {_f(py)} 0 {_f(nx)} {_f(ny)} 0 side in")
+        for k, m in enumerate(mats):
+            lines.append(f"fix wall_{name}_{k + 1} mat{k + 1} wall/gran/region granular "
+                         f"{coeffs(e_star(m), shear_ratio(m), True, m.poisson_ratio)} region wall_{name}")
+    rot = fx.rotation
+    lines.append("fix integrate all " + ("nve/sphere" + (" disc" if sim.inertia == "disk" else "") if rot else "nve"))
+    lines.append("fix plane all enforce2d")
+    g = sim.gravity if fx.gravity else (0.0, 0.0)
+    gmag = math.hypot(*g)
+    if gmag > 0:
+        lines.append(f"fix gravity all gravity {_f(gmag)} vector {_f(g[0] / gmag)} {_f(g[1] / gmag)} 0")
+    lines += ["variable speed atom sqrt(vx*vx+vy*vy)", "compute vmax all reduce max v_speed",
+              "variable vmax equal c_vmax", "thermo_style custom step time ke c_vmax", "thermo 10000"]
+
+    scene_dt = builder.resolve_dt(scene, b, None)
+    if steps is not None:
+        lines += [f"timestep {_f(dt if dt is not None else scene_dt)}", f"run {int(steps)}"]
+    else:
+        phases = scene.phases or (type("P", (), {"remove_walls": (), "dt": None, "until": "duration",
+                                                 "duration": sim.duration, "rest_speed": 0.0, "name": "run"})(),)
+        for k, ph in enumerate(phases):
+            lines.append(f"# phase {k}: {ph.name}")
+            for name in ph.remove_walls:
+                lines += [f"unfix wall_{name}_{m + 1}" for m in range(len(mats))]
+            pdt = builder.resolve_dt(scene, b, ph.dt) if ph.dt is not None else scene_dt
+            nsteps = max(1, round(ph.duration / pdt))
+            lines.append(f"timestep {_f(pdt)}")
+            if ph.until == "rest":
+                every = max(1, round(scene.output.rest_check_interval / pdt))
+                lines += [f"fix rest all halt {every} v_vmax < {_f(ph.rest_speed)} error continue",
+                          f"run {nsteps}", "unfix rest"]
+            else:
+                lines.append(f"run {nsteps}")
+    lines.append(f"write_dump all custom {dump_final} id type radius x y vx vy omegaz modify sort id")
+    deck = out / f"in.{scene.name}.lmp"
+    deck.write_text("\n".join(lines) + "\n")
+    return {"deck": deck, "data": data, "unmapped": unmapped}
+
+
+def read_dump(path) -> dict:
+    """A `write_dump ... custom id type radius x y vx vy omegaz` file as numpy arrays (by id)."""
+    lines = Path(path).read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS"))
+    cols = lines[k].split()[2:]
+    a = np.loadtxt(lines[k + 1:], ndmin=2)
+    a = a[np.argsort(a[:, cols.index("id")])]
+    return {c: a[:, i] for i, c in enumerate(cols)}
