@@ -49,6 +49,12 @@ def _parser():
     st.add_argument("scene", nargs="?", help="study this scene's material and particle size (default: the paper's)")
     st.add_argument("--quick", action="store_true", help="a few settings, about a minute (the CI smoke test)")
     st.add_argument("--out", default=str(Path("outputs") / "study"), help="output folder (default outputs/study)")
+    ex = sub.add_parser("export", help="write the scene as a LAMMPS input deck and data file "
+                        "(`export lammps SCENE`), to run it with LAMMPS and MPI")
+    ex.add_argument("what", choices=["lammps"])
+    ex.add_argument("scene", help="a scene .toml file")
+    ex.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a scene value")
+    ex.add_argument("--out", help="output folder (default outputs/<scene name>_lammps)")
     c = sub.add_parser("compare", help="compare two runs side by side (the paper's Case1 | Case2)")
     c.add_argument("run_a", help="output folder of a run (with summary.json)")
     c.add_argument("run_b")
@@ -199,6 +205,21 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .export import lammps_deck
+
+    scene = load_scene(args.scene)
+    if args.set:
+        scene = scene.with_overrides(list(args.set))
+    out = Path(args.out) if args.out else Path("outputs") / f"{scene.name}_lammps"
+    info = lammps_deck(scene, out)
+    print(f"wrote {info['deck']} and {info['data']}; run it with: cd {out} && lmp -in {info['deck'].name}"
+          f"  (or mpirun -np 4 lmp -in {info['deck'].name})")
+    for u in info["unmapped"]:
+        print(f"  not the same as taichidem: {u}")
+    return 0
+
+
 def cmd_study(args) -> int:
     from . import study
 
@@ -219,7 +240,8 @@ def main(argv=None) -> int:
     except SystemExit as e:  # --help (0) or a usage error (2), already printed
         return int(e.code or 0)
     try:
-        return {"run": cmd_run, "check": cmd_check, "compare": cmd_compare, "study": cmd_study}[args.command](args)
+        return {"run": cmd_run, "check": cmd_check, "compare": cmd_compare, "study": cmd_study,
+                "export": cmd_export}[args.command](args)
     except SceneError as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

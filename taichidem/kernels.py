@@ -8,16 +8,20 @@ One step:
   1. neighbour list (Verlet list with a skin), rebuilt only when some particle has moved more
      than skin/2 since the last build, so no contact can be missed in between. A rebuild sorts
      particles into cells by counting sort (serial loops: count, scan, scatter; deterministic, and
-     at these sizes cheaper than a parallel dispatch, DESIGN.md), then lists for each particle
-     every particle within R_i + R_j + skin in the 9 cells around it, and every wall within
-     R_i + skin. Contact history lives in the neighbour slots and moves with them at a rebuild.
-  2. forces + integration, one parallel loop over particles i, a *gather*: each particle computes
-     every pair force in its own list itself (each pair twice, once from each side,
-     bit-identically) and sums only its own force, so no atomics and the same result whatever the
-     thread schedule. A list longer than its slots raises `overflow`; the caller restores the
-     snapshot, regrows and redoes, never truncates. New positions go to x_new (double buffer) so
-     that every force sees time-t positions.
-  3. commit: x <- x_new, and the rebuild test.
+     at these sizes cheaper than a parallel dispatch, DESIGN.md), then lists for each particle i
+     every particle j > i within R_i + R_j + skin in the 9 cells around it (a half list: each pair
+     once, owned by its lower index), and every wall within R_i + skin. Contact history lives in
+     the neighbour slots and moves with them at a rebuild. A list longer than its slots raises
+     `overflow`; the caller restores the snapshot, regrows and redoes, never truncates.
+  2. forces and integration, each pair computed once, in one of two ways that give bit-identical
+     results (the same operations in the same order):
+     - serial (small N, many steps per launch): rows in index order; row i adds each pair's
+       force on j to j's accumulator, so when i integrates every j < i has added its share;
+       new positions go to *_new buffers (later rows still read time-t positions), then commit;
+     - parallel (large N, one launch per step): pass 1, every row's own sum and the force of
+       each of its pairs in the slot (c_f); pass 2, each particle gathers the slots that list it
+       (built at rebuilds, in increasing owner index) and moves in place. No atomics: the same
+       result whatever the thread schedule.
 """
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -72,7 +76,8 @@ STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", 
 
 # Fields that never travel to numpy: per-step scratch, and the cell grid (rebuilt from x).
 SCRATCH = ("x_new", "v_new", "omega_new", "phi_new", "cell_count", "cell_start", "particle_cell",
-           "cell_particles", "pair_force", "pair_moment")
+           "cell_particles", "pair_force", "pair_moment", "own_force", "own_moment", "c_f", "in_count", "in_i",
+           "in_k", "in_stale")
 
 
 class Fields:
@@ -87,12 +92,14 @@ class Fields:
         self.names = []  # the fields that travel to numpy (scratch and cell arrays do not)
         self.layout = {}  # name -> (numpy dtype, shape)
         self._transfer = {}  # (direction, names) -> kernel
+        self.nbytes = 0  # bytes of all fields (state, its backup, model data, scratch and grid)
 
         def add(name, dtype, shape, vec=False):
             for nm in (name, "bak_" + name) if name in STATE else (name,):
                 f = ti.Vector.field(2, dtype) if vec else ti.field(dtype)
                 fb.dense(ti.ij if len(shape) == 2 else ti.i, shape).place(f)
                 setattr(self, nm, f)
+                self.nbytes += int(np.prod(shape)) * (2 if vec else 1) * (8 if dtype in (ti.f64, ti.i64) else 4)
             if name in SCRATCH:
                 return
             self.names.append(name)
@@ -104,19 +111,24 @@ class Fields:
         # moves a particle by about one f32 ulp of a position of 0.3 m (3e-8 m), so f32 positions
         # would round most of each step's motion away (slow particles would not move at all).
         # Relative vectors are formed in f64 and then cast, so contact geometry keeps its digits.
-        for name in ("x", "x_new", "x_ref"):
+        for name in ("x", "x_ref"):
             add(name, ti.f64, (n,), vec=True)
-        for name in ("phi", "phi_new"):
-            add(name, ti.f64, (n,))
-        for name in ("v", "v_new"):
-            add(name, real, (n,), vec=True)
-        for name in ("omega", "omega_new", "radius", "inv_mass", "mass", "inv_inertia", "inertia", "compliance",
-                     "shear_ratio"):
+        add("phi", ti.f64, (n,))
+        add("v", real, (n,), vec=True)
+        for name in ("omega", "radius", "inv_mass", "mass", "inv_inertia", "inertia", "compliance", "shear_ratio"):
             add(name, real, (n,))
+        if cfg.serial:  # the next state, while later rows still read this one (double buffer)
+            add("x_new", ti.f64, (n,), vec=True)
+            add("phi_new", ti.f64, (n,))
+            add("v_new", real, (n,), vec=True)
+            add("omega_new", real, (n,))
         add("cluster", ti.i32, (n,))
-        if cfg.serial:  # forces from pairs owned by lower-index particles (half lists)
+        if cfg.serial:  # the partners' shares, added by the lower-index owners as they go
             add("pair_force", real, (n,), vec=True)
             add("pair_moment", real, (n,))
+        else:  # two passes: each row's own sum, then the partners' shares gathered
+            add("own_force", real, (n,), vec=True)
+            add("own_moment", real, (n,))
         if cfg.integrator == "verlet":
             add("acc", real, (n,), vec=True)  # a and alpha of the previous step, for the predictor
             add("alpha", real, (n,))
@@ -135,6 +147,12 @@ class Fields:
         if cfg.friction:
             add("c_es", real, (n, S))
             add("c_fs", real, (n, S))
+        if not cfg.serial:  # the force of each listed pair on its owner, and who owns i's other pairs
+            add("c_f", real, (n, S), vec=True)
+            add("in_count", ti.i32, (n,))
+            add("in_i", ti.i32, (n, S))
+            add("in_k", ti.i32, (n, S))
+            add("in_stale", ti.i32, (1,))  # the state was written or restored: rebuild in_* next step
         # bonds (only when a scene has clusters and bonds are on)
         if cfg.bonds:
             add("b_count", ti.i32, (n,))
@@ -159,8 +177,9 @@ class Fields:
 
     def _make_backup(self):
         names = self.state_names
+        stale = [] if self.cfg.serial else [self.in_stale]
         self.backup = _copier([(getattr(self, nm), getattr(self, "bak_" + nm)) for nm in names], self.cfg.n)
-        self.restore = _copier([(getattr(self, "bak_" + nm), getattr(self, nm)) for nm in names], self.cfg.n)
+        self.restore = _copier([(getattr(self, "bak_" + nm), getattr(self, nm)) for nm in names], self.cfg.n, stale)
 
     def destroy(self):
         self._tree.destroy()
@@ -196,6 +215,8 @@ class Fields:
                     a = full
                 cols.append(a.reshape(lead, -1).astype(np.float64))
             self._kernel("write", tuple(group), lead)(np.ascontiguousarray(np.concatenate(cols, axis=1)))
+        if not self.cfg.serial and arrays:
+            self.in_stale[0] = 1  # the neighbour rows may have changed: rebuild who owns whose pairs
 
     def to_numpy(self) -> dict:
         """Every field that travels (the whole state and model), by name."""
@@ -253,8 +274,9 @@ def _transfer_kernel(items, lead, to_numpy: bool):
     return move
 
 
-def _copier(pairs, n):
-    """A kernel copying each (src, dst) field pair: per-particle rows in one loop, flags after."""
+def _copier(pairs, n, mark=()):
+    """A kernel copying each (src, dst) field pair: per-particle rows in one loop, flags after;
+    then sets each flag field in `mark` to 1."""
     rows = [(a, b) for a, b in pairs if a.shape[0] == n]
     flags = [(a, b) for a, b in pairs if a.shape[0] != n]
 
@@ -269,6 +291,8 @@ def _copier(pairs, n):
                     b[i] = a[i]
         for a, b in ti.static(flags):
             b[0] = a[0]
+        for m in ti.static(mark):
+            m[0] = 1
 
     return copy
 
@@ -289,11 +313,7 @@ def make_kernels(cfg: Config, f: Fields):
     # 2/3 of K_n for both Hertzian models (paper: 2/3 Hertz force; hertz: K_n is the tangent).
     k_damp_factor = 2.0 / 3.0 if (damp == "restitution" and cfg.normal != "linear") else 1.0
     uniform = bool(cfg.uniform)  # all particles alike: the pair constants compile in
-    # Serial path: half neighbour lists (each pair once, owned by its lower index i), the pair's
-    # force on j added to j's accumulator; the loop runs i in order, so every j < i has added its
-    # share before i integrates: half the contact work, deterministic. The parallel path keeps
-    # full lists and a gather (each pair from both sides), since a scatter would need atomics.
-    half = cfg.serial
+    serial = cfg.serial
     U = SimpleNamespace(**(dict(cfg.uniform) if uniform else {
         k: 0.0 for k in ("rsum", "E_star", "R_star", "m_d", "ratio", "E_wall", "R", "m", "ratio_wall")}))
 
@@ -441,13 +461,12 @@ def make_kernels(cfg: Config, f: Fields):
                 near = False
                 if s >= 0:
                     j = f.cell_particles[s]
-                    d = ti.cast(f.x[j] - xi, real)
-                    reach = Ri + f.radius[j] + skin
-                    near = j != i and d.dot(d) < reach * reach
-                    if ti.static(half):  # each pair listed once, by its lower index
-                        near = near and j > i
-                    if ti.static(cfg.bonds):  # bonded members meet through their bonds only
-                        near = near and not (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
+                    if j > i:  # each pair listed once, by its lower index (tested first: half the loads)
+                        d = ti.cast(f.x[j] - xi, real)
+                        reach = Ri + f.radius[j] + skin
+                        near = d.dot(d) < reach * reach
+                        if ti.static(cfg.bonds):  # bonded members meet through their bonds only
+                            near = near and not (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
                 else:
                     w = q - 9
                     near = f.w_on[w] != 0 and ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w]) < Ri + skin
@@ -468,6 +487,8 @@ def make_kernels(cfg: Config, f: Fields):
                         if ti.static(cfg.friction):
                             f.c_es[i, found] = e_s
                             f.c_fs[i, found] = 0.0
+                        if ti.static(not serial):
+                            f.c_f[i, found] = ti.Vector([0.0, 0.0], dt=real)
                     found += 1
         f.nb_count[i] = ti.min(found, S)
         if found > S:
@@ -475,158 +496,202 @@ def make_kernels(cfg: Config, f: Fields):
         f.x_ref[i] = xi
 
     @ti.func
-    def forces_and_integrate(dt):
-        for i in range(n):
-            if f.rebuild[0] != 0:
-                rebuild_row(i)
-            xi = f.x[i]
-            wi = f.omega[i]
-            Ri = f.radius[i]
-            mi = f.mass[i]
-            ci = f.compliance[i]
-            force = ti.Vector([0.0, 0.0], dt=real)
-            if ti.static(use_gravity):
-                force = mi * ti.Vector([gx, gy], dt=real)
-            moment = ti.cast(0.0, real)
-            for k in range(f.nb_count[i]):
-                j = f.nb_j[i, k]
-                overlap = 0.0
-                nrm = ti.Vector([0.0, 0.0], dt=real)
-                E_star = 0.0
-                R_star = 0.0
-                m_d = 0.0
-                ratio = ti.cast(cfg.shear_ratio, real)
-                if j >= 0:
-                    d = ti.cast(f.x[j] - xi, real)
-                    rsum = Ri + f.radius[j]
+    def row_forces(i, dt):
+        """Gravity, every listed pair of row i (particles j > i and walls) and i's bonds: returns
+        i's force and moment. A pair's force on j, -F, goes to j's accumulator (serial path: j
+        integrates after i) or stays in the slot for j to gather (parallel path, c_f)."""
+        xi = f.x[i]
+        wi = f.omega[i]
+        Ri = f.radius[i]
+        mi = f.mass[i]
+        ci = f.compliance[i]
+        force = ti.Vector([0.0, 0.0], dt=real)
+        if ti.static(use_gravity):
+            force = mi * ti.Vector([gx, gy], dt=real)
+        moment = ti.cast(0.0, real)
+        for k in range(f.nb_count[i]):
+            j = f.nb_j[i, k]
+            overlap = 0.0
+            nrm = ti.Vector([0.0, 0.0], dt=real)
+            E_star = 0.0
+            R_star = 0.0
+            m_d = 0.0
+            ratio = ti.cast(cfg.shear_ratio, real)
+            if j >= 0:
+                d = ti.cast(f.x[j] - xi, real)
+                rsum = Ri + f.radius[j]
+                if ti.static(uniform):
+                    rsum = U.rsum
+                dist2 = d.dot(d)
+                if dist2 < rsum * rsum:
+                    dist = ti.sqrt(dist2)
+                    overlap = rsum - dist
+                    nrm = d * (1.0 / dist)
+                    if ti.static(uniform):  # one material, one radius: the pair's constants compile in
+                        E_star, R_star, m_d, ratio = U.E_star, U.R_star, U.m_d, U.ratio
+                    else:
+                        E_star = 1.0 / (ci + f.compliance[j])
+                        R_star = Ri * f.radius[j] / rsum
+                        m_d = damping_mass(mi, f.mass[j])
+                        if ti.static(cfg.shear_ratio < 0):
+                            ratio = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
+            else:  # a wall: infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
+                w = -1 - j
+                if f.w_on[w] != 0:
+                    overlap = Ri - ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w])
+                    nrm = -f.w_normal[w]
                     if ti.static(uniform):
-                        rsum = U.rsum
-                    dist2 = d.dot(d)
-                    if dist2 < rsum * rsum:
-                        dist = ti.sqrt(dist2)
-                        overlap = rsum - dist
-                        nrm = d * (1.0 / dist)
-                        if ti.static(uniform):  # one material, one radius: the pair's constants compile in
-                            E_star, R_star, m_d, ratio = U.E_star, U.R_star, U.m_d, U.ratio
-                        else:
-                            E_star = 1.0 / (ci + f.compliance[j])
-                            R_star = Ri * f.radius[j] / rsum
-                            m_d = damping_mass(mi, f.mass[j])
-                            if ti.static(cfg.shear_ratio < 0):
-                                ratio = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
-                else:  # a wall: infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
-                    w = -1 - j
-                    if f.w_on[w] != 0:
-                        overlap = Ri - ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w])
-                        nrm = -f.w_normal[w]
-                        if ti.static(uniform):
-                            E_star, R_star, m_d, ratio = U.E_wall, U.R, U.m, U.ratio_wall
-                        else:
-                            E_star = 1.0 / ci
-                            R_star = Ri
-                            m_d = mi
-                            if ti.static(cfg.shear_ratio < 0):
-                                ratio = f.shear_ratio[i]
-                if overlap > 0:
-                    tan = ti.Vector([-nrm[1], nrm[0]])
-                    du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
-                    e_s_old = 0.0
-                    if ti.static(cfg.friction):
-                        e_s_old = f.c_es[i, k]
-                    sqrt_ratio = ti.sqrt(ratio)
-                    if ti.static(uniform):
-                        sqrt_ratio = ti.sqrt(U.ratio) if j >= 0 else ti.sqrt(U.ratio_wall)
-                    f_n, f_s, e_n, e_s = contact_law(overlap, du_n, du_s, v_n, v_s, f.c_en[i, k], e_s_old, E_star,
-                                                     R_star, m_d, ratio, sqrt_ratio)
-                    force += -f_n * nrm - f_s * tan
-                    moment += -Ri * f_s
-                    if ti.static(half):  # the partner's share, added before it integrates
-                        if j >= 0:
-                            f.pair_force[j] += f_n * nrm + f_s * tan
-                            f.pair_moment[j] += -f.radius[j] * f_s
-                    f.c_touch[i, k] = 1
-                    f.c_en[i, k] = e_n
-                    f.c_fn[i, k] = f_n
-                    if ti.static(cfg.friction):
-                        f.c_es[i, k] = e_s
-                        f.c_fs[i, k] = f_s
-                elif f.c_touch[i, k] != 0:  # the contact opened: it forgets its history
-                    f.c_touch[i, k] = 0
-                    f.c_en[i, k] = 0.0
-                    f.c_fn[i, k] = 0.0
-                    if ti.static(cfg.friction):
-                        f.c_es[i, k] = 0.0
-                        f.c_fs[i, k] = 0.0
+                        E_star, R_star, m_d, ratio = U.E_wall, U.R, U.m, U.ratio_wall
+                    else:
+                        E_star = 1.0 / ci
+                        R_star = Ri
+                        m_d = mi
+                        if ti.static(cfg.shear_ratio < 0):
+                            ratio = f.shear_ratio[i]
+            if overlap > 0:
+                tan = ti.Vector([-nrm[1], nrm[0]])
+                du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
+                e_s_old = 0.0
+                if ti.static(cfg.friction):
+                    e_s_old = f.c_es[i, k]
+                sqrt_ratio = ti.sqrt(ratio)
+                if ti.static(uniform):
+                    sqrt_ratio = ti.sqrt(U.ratio) if j >= 0 else ti.sqrt(U.ratio_wall)
+                f_n, f_s, e_n, e_s = contact_law(overlap, du_n, du_s, v_n, v_s, f.c_en[i, k], e_s_old, E_star,
+                                                 R_star, m_d, ratio, sqrt_ratio)
+                F = -f_n * nrm - f_s * tan  # on i; on j: -F
+                force += F
+                moment += -Ri * f_s
+                if ti.static(serial):
+                    if j >= 0:  # the partner's share, added before it integrates
+                        f.pair_force[j] -= F
+                        f.pair_moment[j] += -f.radius[j] * f_s
+                else:
+                    f.c_f[i, k] = F
+                f.c_touch[i, k] = 1
+                f.c_en[i, k] = e_n
+                f.c_fn[i, k] = f_n
+                if ti.static(cfg.friction):
+                    f.c_es[i, k] = e_s
+                    f.c_fs[i, k] = f_s
+            elif f.c_touch[i, k] != 0:  # the contact opened: it forgets its history
+                f.c_touch[i, k] = 0
+                f.c_en[i, k] = 0.0
+                f.c_fn[i, k] = 0.0
+                if ti.static(cfg.friction):
+                    f.c_es[i, k] = 0.0
+                    f.c_fs[i, k] = 0.0
+                if ti.static(not serial):
+                    f.c_f[i, k] = ti.Vector([0.0, 0.0], dt=real)
 
-            # bonds: tension allowed, shear not capped, a rotational spring closes the gear mode
-            if ti.static(cfg.bonds):
-                for k in range(f.b_count[i]):
-                    j = f.b_j[i, k]
-                    d = ti.cast(f.x[j] - xi, real)
-                    dist = d.norm()
-                    nrm = d / dist
-                    tan = ti.Vector([-nrm[1], nrm[0]])
-                    Rj = f.radius[j]
-                    du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
-                    w_rel = dashpot_spin(i, dt) - dashpot_spin(j, dt)
-                    kn = ti.cast(cfg.bond_kn, real)
-                    ks = cfg.bond_shear_ratio * kn
-                    kr = cfg.bond_rot_ratio * kn * Ri * Rj
-                    m_d = damping_mass(mi, f.mass[j])
-                    f_n = kn * (f.b_length[i, k] - dist)
-                    e_s = f.b_es[i, k] + ks * du_s
-                    e_m = f.b_em[i, k] + kr * (wi - f.omega[j]) * dt
-                    f_s = e_s
-                    m_b = e_m
-                    if ti.static(damp != "none"):
-                        f_n += laws.dashpot_coefficient(damp, cfg.beta, m_d, kn) * v_n
-                        f_s += laws.dashpot_coefficient(damp, cfg.beta, m_d, ks) * v_s
-                        m_b += laws.dashpot_coefficient(damp, cfg.beta, damping_mass(f.inertia[i], f.inertia[j]),
-                                                        kr) * w_rel
-                    f.b_es[i, k] = e_s
-                    f.b_em[i, k] = e_m
-                    f.b_fn[i, k] = f_n
-                    f.b_fs[i, k] = f_s
-                    force += -f_n * nrm - f_s * tan
-                    moment += -Ri * f_s - m_b
+        # bonds: tension allowed, shear not capped, a rotational spring closes the gear mode
+        if ti.static(cfg.bonds):
+            for k in range(f.b_count[i]):
+                j = f.b_j[i, k]
+                d = ti.cast(f.x[j] - xi, real)
+                dist = d.norm()
+                nrm = d / dist
+                tan = ti.Vector([-nrm[1], nrm[0]])
+                Rj = f.radius[j]
+                du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
+                w_rel = dashpot_spin(i, dt) - dashpot_spin(j, dt)
+                kn = ti.cast(cfg.bond_kn, real)
+                ks = cfg.bond_shear_ratio * kn
+                kr = cfg.bond_rot_ratio * kn * Ri * Rj
+                m_d = damping_mass(mi, f.mass[j])
+                f_n = kn * (f.b_length[i, k] - dist)
+                e_s = f.b_es[i, k] + ks * du_s
+                e_m = f.b_em[i, k] + kr * (wi - f.omega[j]) * dt
+                f_s = e_s
+                m_b = e_m
+                if ti.static(damp != "none"):
+                    f_n += laws.dashpot_coefficient(damp, cfg.beta, m_d, kn) * v_n
+                    f_s += laws.dashpot_coefficient(damp, cfg.beta, m_d, ks) * v_s
+                    m_b += laws.dashpot_coefficient(damp, cfg.beta, damping_mass(f.inertia[i], f.inertia[j]),
+                                                    kr) * w_rel
+                f.b_es[i, k] = e_s
+                f.b_em[i, k] = e_m
+                f.b_fn[i, k] = f_n
+                f.b_fs[i, k] = f_s
+                force += -f_n * nrm - f_s * tan
+                moment += -Ri * f_s - m_b
+        return force, moment
 
-            if ti.static(half):  # the shares of the pairs owned by lower-index particles
-                force += f.pair_force[i]
-                moment += f.pair_moment[i]
-                f.pair_force[i] = ti.Vector([0.0, 0.0], dt=real)
-                f.pair_moment[i] = 0.0
-
-            # integrate: semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet (see dashpot_velocity)
-            a = force * f.inv_mass[i]
-            alpha = moment * f.inv_inertia[i]
-            if ti.static(not cfg.rotation):
-                alpha = 0.0
-            v_next = f.v[i] + a * dt
-            w_next = wi + alpha * dt
-            if ti.static(verlet):
-                f.acc[i] = a
-                f.alpha[i] = alpha
-            # a non-finite (or absurd) velocity: note the lowest such particle; NaN fails every
-            # comparison, so `not <` catches NaN and Inf. A rare path, so its atomic costs nothing.
-            if not (v_next.dot(v_next) + w_next * w_next < 1e30):
-                ti.atomic_min(f.bad[0], i)
-            x_next = xi + ti.cast(v_next * dt, ti.f64)
+    @ti.func
+    def integrate(i, force, moment, dt):
+        """Semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet (see dashpot_velocity). The serial
+        path writes the new state to the *_new buffers (later rows still read time-t values),
+        the parallel one in place (its forces are all computed before any particle moves)."""
+        a = force * f.inv_mass[i]
+        alpha = moment * f.inv_inertia[i]
+        if ti.static(not cfg.rotation):
+            alpha = 0.0
+        v_next = f.v[i] + a * dt
+        w_next = f.omega[i] + alpha * dt
+        if ti.static(verlet):
+            f.acc[i] = a
+            f.alpha[i] = alpha
+        # a non-finite (or absurd) velocity: note the lowest such particle; NaN fails every
+        # comparison, so `not <` catches NaN and Inf. A rare path, so its atomic costs nothing.
+        if not (v_next.dot(v_next) + w_next * w_next < 1e30):
+            ti.atomic_min(f.bad[0], i)
+        x_next = f.x[i] + ti.cast(v_next * dt, ti.f64)
+        phi_next = f.phi[i] + ti.cast(w_next * dt, ti.f64)
+        if ti.static(serial):
             f.v_new[i] = v_next
             f.omega_new[i] = w_next
             f.x_new[i] = x_next
-            f.phi_new[i] = f.phi[i] + ti.cast(w_next * dt, ti.f64)
-            moved = ti.cast(x_next - f.x_ref[i], real)
-            if moved.dot(moved) > 0.25 * skin * skin:  # moved over skin/2: rebuild next step
-                f.moved_far[0] = 1  # every writer writes 1: no atomic (a shared atomic costs 15 %)
+            f.phi_new[i] = phi_next
+        else:
+            f.v[i] = v_next
+            f.omega[i] = w_next
+            f.x[i] = x_next
+            f.phi[i] = phi_next
+        moved = ti.cast(x_next - f.x_ref[i], real)
+        if moved.dot(moved) > 0.25 * skin * skin:  # moved over skin/2: rebuild next step
+            f.moved_far[0] = 1  # every writer writes 1: no atomic (a shared atomic costs 15 %)
 
     @ti.func
-    def commit():
-        ti.loop_config(serialize=True)  # a serial copy beats a parallel dispatch (DESIGN.md)
+    def serial_step(dt):
+        """One step, rows in index order: when row i integrates, every j < i has added its share."""
         for i in range(n):
+            if f.rebuild[0] != 0:
+                rebuild_row(i)
+            force, moment = row_forces(i, dt)
+            force += f.pair_force[i]
+            moment += f.pair_moment[i]
+            f.pair_force[i] = ti.Vector([0.0, 0.0], dt=real)
+            f.pair_moment[i] = 0.0
+            integrate(i, force, moment, dt)
+        for i in range(n):  # commit the double buffer
             f.x[i] = f.x_new[i]
             f.v[i] = f.v_new[i]
             f.omega[i] = f.omega_new[i]
             f.phi[i] = f.phi_new[i]
+
+    @ti.func
+    def build_incoming():
+        """For each particle j, the slots (i, k), i < j, that list it, in increasing i: the order in
+        which the serial path adds the shares, so both paths give bit-identical results. Serial,
+        at rebuilds (and after the state was written or restored: `in_stale`)."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            if f.rebuild[0] != 0 or f.in_stale[0] != 0:
+                for j in range(n):
+                    f.in_count[j] = 0
+                for i in range(n):
+                    for k in range(f.nb_count[i]):
+                        j = f.nb_j[i, k]
+                        if j >= 0:
+                            c = f.in_count[j]
+                            if c < S:
+                                f.in_i[j, c] = i
+                                f.in_k[j, c] = k
+                            f.in_count[j] = c + 1
+                f.in_stale[0] = 0
+
+    @ti.func
+    def flags():
         ti.loop_config(serialize=True)
         for _ in range(1):
             f.list_builds[0] += f.rebuild[0]
@@ -638,14 +703,31 @@ def make_kernels(cfg: Config, f: Fields):
         ti.loop_config(serialize=True)
         for _ in range(steps):
             rebuild_grid()
-            forces_and_integrate(dt)
-            commit()
+            serial_step(dt)
+            flags()
 
     @ti.kernel
     def run_parallel(dt: real):
+        """One step in two parallel passes: every row's own forces (each pair once), then each
+        particle gathers the shares of the pairs that lower-index particles own, and moves."""
         rebuild_grid()
-        forces_and_integrate(dt)
-        commit()
+        for i in range(n):
+            if f.rebuild[0] != 0:
+                rebuild_row(i)
+            f.own_force[i], f.own_moment[i] = row_forces(i, dt)
+        build_incoming()
+        for i in range(n):
+            share = ti.Vector([0.0, 0.0], dt=real)
+            share_m = ti.cast(0.0, real)
+            if f.in_count[i] > S:
+                ti.atomic_max(f.overflow[0], f.in_count[i])
+            for c in range(ti.min(f.in_count[i], S)):
+                a, k = f.in_i[i, c], f.in_k[i, c]
+                share -= f.c_f[a, k]
+                if ti.static(cfg.friction):
+                    share_m += -f.radius[i] * f.c_fs[a, k]
+            integrate(i, f.own_force[i] + share, f.own_moment[i] + share_m, dt)
+        flags()
 
     class K:
         pass

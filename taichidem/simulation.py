@@ -26,8 +26,8 @@ ARCHS = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan"}
 _runtime = {"key": None}
 
 # On the CPU, below this many particles one kernel launch runs many steps with serial loops;
-# above it each step is one parallel launch. On the project's 2-vCPU machines serial matched or
-# beat parallel even at 16 000 particles (benchmarks/NOTES.md); other backends are always parallel.
+# above it each step is one parallel launch (both compute each pair once and give bit-identical
+# results; benchmarks/NOTES.md has the crossover measured). Other backends are always parallel.
 SERIAL_BELOW = 20000
 CHUNK_STEPS = 500  # steps between overflow checks (and device-side snapshots to redo from)
 SKIN = 0.25  # Verlet-list skin, as a fraction of the smallest radius
@@ -89,32 +89,24 @@ def _uniform_constants(b, contact) -> tuple:
             ("E_wall", 1 / comp), ("R", R), ("m", m), ("ratio_wall", ratio))
 
 
-def _convert_lists(a: dict, to_half: bool) -> dict:
-    """Neighbour slots between the serial path's half lists (each pair once, in its lower index's
-    row) and the parallel path's full lists (in both rows; a pair's f_n, f_s and history are the
-    same seen from either side), keeping every contact's history."""
-    n = len(a["nb_count"])
-    rows = [[] for _ in range(n)]
-    names = [k for k in ("c_touch", "c_en", "c_fn", "c_es", "c_fs") if k in a]
+def _to_half_lists(a: dict) -> dict:
+    """Neighbour slots of a checkpoint written by taichidem 0.1's parallel path (full lists, each
+    pair in both rows) as half lists (each pair once, in its lower index's row), keeping every
+    contact's history: drop the entries j < i."""
+    out = dict(a)
+    names = ["nb_j"] + [k for k in ("c_touch", "c_en", "c_fn", "c_es", "c_fs") if k in a]
+    n, S = a["nb_j"].shape
+    for nm in names:
+        out[nm] = np.zeros_like(a[nm]) if nm != "nb_j" else np.full_like(a[nm], -2)
+    count = np.zeros(n, dtype=a["nb_count"].dtype)
     for i in range(n):
         for k in range(a["nb_count"][i]):
             j = int(a["nb_j"][i, k])
-            entry = (j, [a[nm][i, k] for nm in names])
-            if j < 0 or not to_half or j > i:
-                rows[i].append(entry)
-            if not to_half and j > i:
-                rows[j].append((i, entry[1]))
-    S = max(a["nb_j"].shape[1], max((len(r) for r in rows), default=0))
-    out = dict(a)
-    out["nb_count"] = np.array([len(r) for r in rows], dtype=a["nb_count"].dtype)
-    out["nb_j"] = np.full((n, S), -2, dtype=a["nb_j"].dtype)
-    for nm in names:
-        out[nm] = np.zeros((n, S), dtype=a[nm].dtype)
-    for i, r in enumerate(rows):
-        for k, (j, vals) in enumerate(r):
-            out["nb_j"][i, k] = j
-            for nm, v in zip(names, vals):
-                out[nm][i, k] = v
+            if j < 0 or j > i:
+                for nm in names:
+                    out[nm][i, count[i]] = a[nm][i, k]
+                count[i] += 1
+    out["nb_count"] = count
     return out
 
 
@@ -352,7 +344,7 @@ class Simulation:
         arrays = {f"field_{k}": v for k, v in self.fields.to_numpy().items()}
         meta = {"scene": self.scene.raw, "scene_name": self.scene.name, "source": self.scene.source,
                 "time": self.time, "steps": self.steps, "dt": self.dt, "precision": self.precision,
-                "slots": self.config.slots, "half_lists": self.config.serial, "extra": extra or {}}
+                "slots": self.config.slots, "half_lists": True, "extra": extra or {}}
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
         tmp.replace(path)  # atomic: a crash never leaves a half-written checkpoint
@@ -364,9 +356,8 @@ class Simulation:
             arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
         scene = Scene.from_dict(meta["scene"], name=meta["scene_name"], source=meta["source"])
         sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"], serial=serial)
-        if meta.get("half_lists", False) != sim.config.serial:  # saved by the other kernel path
-            arrays = _convert_lists(arrays, to_half=sim.config.serial)
-            sim = cls(scene, arch=arch, precision=meta["precision"], slots=arrays["nb_j"].shape[1], serial=serial)
+        if not meta.get("half_lists", False):  # written by 0.1's parallel path (full lists)
+            arrays = _to_half_lists(arrays)
         sim.fields.write(arrays)
         sim.time, sim.steps, sim.dt = meta["time"], meta["steps"], meta["dt"]
         sim.loaded_extra = meta["extra"]

@@ -205,8 +205,8 @@ def test_checkpoint_continues_bit_identically(tmp_path):
 
 
 def test_same_scene_same_result_on_each_kernel_path():
-    """Each path is deterministic. The serial path computes each pair once (half lists) and the
-    parallel one from both sides, so they sum forces in another order: equal to rounding."""
+    """Each path is deterministic, and the two give bit-identical results: both compute each pair
+    once and add the shares in the same order (serial: as the rows go; parallel: gathered)."""
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
     runs = {}
     for serial in (True, True, False, False):
@@ -216,12 +216,11 @@ def test_same_scene_same_result_on_each_kernel_path():
         if serial in runs:
             assert np.array_equal(runs[serial], x)
         runs[serial] = x
-    assert np.abs(runs[True] - runs[False]).max() < 1e-9
+    assert np.array_equal(runs[True], runs[False])
 
 
 def test_checkpoint_moves_between_kernel_paths(tmp_path):
-    """A checkpoint of the serial path (half lists) continues on the parallel one (full lists) and
-    back, keeping every contact's history."""
+    """A checkpoint of the serial path continues on the parallel one and back, bit-identically."""
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
     a = td.Simulation(sc, serial=True)
     a.step(3000)
@@ -233,8 +232,8 @@ def test_checkpoint_moves_between_kernel_paths(tmp_path):
     c = td.Simulation.load(tmp_path / "b.npz", serial=True)
     for sim in (a, b, c):
         sim.step(2000)
-    assert np.abs(a.state()["x"] - b.state()["x"]).max() < 1e-9
-    assert np.abs(a.state()["x"] - c.state()["x"]).max() < 1e-9
+    assert np.array_equal(a.state()["x"], b.state()["x"])
+    assert np.array_equal(a.state()["x"], c.state()["x"])
 
 
 def test_overflowing_neighbour_slots_regrow_and_redo():

@@ -1,0 +1,95 @@
+"""`taichidem export lammps`: the deck's content, and (when LAMMPS is installed, as in CI) the same
+small scenes run by both codes agreeing."""
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import taichidem as td
+from taichidem import builder
+from taichidem.cli import main
+from taichidem.export import lammps_deck, read_dump, tsuji_alpha, tsuji_cor
+
+SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}
+
+
+def test_tsuji_cor_inverts_lammps_alpha():
+    for e in (0.0, 0.1, 0.5, 0.9):
+        assert tsuji_cor(tsuji_alpha(e)) == pytest.approx(e, abs=1e-9)
+
+
+def test_paper_case_deck(tmp_path):
+    scene = td.load_scene("scenes/case1_spheres.toml")
+    info = lammps_deck(scene, tmp_path)
+    deck = info["deck"].read_text()
+    for line in ("dimension 2", "atom_style sphere", "pair_style granular", "fix plane all enforce2d",
+                 "fix wall_floor_1 mat1 wall/gran granular", "yplane 0 NULL", "xplane NULL 0.16",
+                 "unfix wall_left_1", "unfix wall_right_1", "fix rest all halt", "timestep 2e-06"):
+        assert line in deck, line
+    # the paper's law and dashpot have no LAMMPS equivalent: said in the deck and returned
+    assert any("paper" in u for u in info["unmapped"]) and any("critical" in u for u in info["unmapped"])
+    assert "# not the same as taichidem: normal = \"paper\"" in deck
+    # the data file holds every particle with LAMMPS's sphere mass equal to taichidem's
+    b = builder.build(scene)
+    rows = [ln.split() for ln in info["data"].read_text().splitlines() if len(ln.split()) == 7]
+    assert len(rows) == b.n
+    d, rho = np.array([[float(r[2]), float(r[3])] for r in rows]).T
+    assert np.allclose(4 / 3 * math.pi * (d / 2) ** 3 * rho, b.mass, rtol=1e-8)
+
+
+def test_export_cli(tmp_path, capsys):
+    assert main(["export", "lammps", "scenes/case2_clusters.toml", "--out", str(tmp_path / "x")]) == 0
+    out = capsys.readouterr().out
+    assert "clusters: exported as free spheres" in out
+    assert (tmp_path / "x" / "in.case2_clusters.lmp").exists()
+    assert main(["export", "lammps", str(tmp_path / "missing.toml")]) == 2
+
+
+def _column(count, vy=0.0):
+    """`count` spheres stacked on the floor (the lowest just touching), Hertz + restitution."""
+    R = 0.002
+    return td.Scene.from_dict({
+        "name": "column", "simulation": {"dt": 2e-6, "precision": "f64", "integrator": "verlet"},
+        "domain": {"min": [-0.02, -0.01], "max": [0.02, 0.1]},
+        "contact": {"normal": "hertz", "damping": "restitution", "restitution": 0.5, "friction": 0.3,
+                    "damping_mass": "reduced"},
+        "materials": [SOIL], "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]}],
+        "particles": [{"x": 0.0, "y": R + 2.0001 * R * k, "vy": vy, "radius": R, "material": "soil"}
+                      for k in range(count)]})
+
+
+def _both(scene, steps, tmp_path):
+    sim = td.Simulation(scene)
+    sim.step(steps)
+    info = lammps_deck(scene, tmp_path, dt=sim.dt, steps=steps)
+    subprocess.run(["lmp", "-in", info["deck"].name, "-log", "none", "-screen", "none", "-nocite"],
+                   cwd=tmp_path, check=True)
+    return sim.state(), read_dump(tmp_path / "final.dump")
+
+
+needs_lammps = pytest.mark.skipif(shutil.which("lmp") is None and not __import__("os").environ.get("TAICHIDEM_REQUIRE_LAMMPS"),
+                                  reason="LAMMPS (lmp) not installed: apt-get install lammps")
+
+
+@needs_lammps
+def test_lammps_rests_a_column_where_taichidem_does(tmp_path):
+    """Three spheres settling on the floor: the Hertz overlaps of wall and pairs (E*, R*, the
+    sphere mass, gravity) agree to 0.1 % of an overlap."""
+    ours, lmp = _both(_column(3), 100_000, tmp_path)
+    R = 0.002
+    gaps_ours = np.diff(np.r_[0.0, ours["x"][:, 1]]) - np.r_[R, 2 * R, 2 * R]
+    gaps_lmp = np.diff(np.r_[0.0, lmp["y"]]) - np.r_[R, 2 * R, 2 * R]
+    assert np.all(gaps_ours < 0)  # all overlapped, by the weight above
+    assert np.allclose(gaps_ours, gaps_lmp, rtol=1e-3)
+
+
+@needs_lammps
+def test_lammps_bounces_like_taichidem(tmp_path):
+    """A sphere hits the floor at 0.2 m/s: the rebound speed (the matched restitution dashpot, the
+    tension cut-off) agrees to 1 %."""
+    scene = _column(1, vy=-0.2)
+    ours, lmp = _both(scene, 2_000, tmp_path)  # 4 ms: the impact (about 1 ms) is over
+    assert ours["v"][0, 1] > 0.05  # bounced
+    assert ours["v"][0, 1] == pytest.approx(lmp["vy"][0], rel=0.01)
