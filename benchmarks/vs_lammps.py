@@ -133,6 +133,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 16000])
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="LAMMPS MPI ranks to run (each)")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds (taichidem, LAMMPS per rank count)")
     ap.add_argument("--settle-steps", type=int, default=20000)
     ap.add_argument("--collapse-steps", type=int, default=10000)
     ap.add_argument("--arch", default="cpu")
@@ -148,28 +149,44 @@ def main():
     for n in args.sizes:
         scene = bench_scene(n, args.precision)
         dt = builder.resolve_dt(scene, builder.build(scene), None)
-        print(f"\nN = {n}: dt = {dt:.3g} s, settle {args.settle_steps} steps, collapse {args.collapse_steps} steps")
-        ours = run_taichidem(scene, args.settle_steps, args.collapse_steps, args.arch)
-        row = {"n": n, "dt_s": dt, "taichidem": ours, "lammps": {}}
-        print(f"  taichidem ({ours['mode']}): settle {ours['settle_ps_s']:.3e} ps/s, "
-              f"collapse {ours['collapse_ps_s']:.3e} ps/s")
+        print(f"\nN = {n}: dt = {dt:.3g} s, settle {args.settle_steps} steps, collapse {args.collapse_steps} "
+              f"steps, {args.rounds} interleaved rounds")
+        rounds = []
+        for r in range(args.rounds):
+            ours = run_taichidem(scene, args.settle_steps, args.collapse_steps, args.arch)
+            row = {"taichidem": ours, "lammps": {}}
+            line = f"  round {r + 1}: taichidem ({ours['mode']}) {ours['settle_ps_s']:.3e} / {ours['collapse_ps_s']:.3e}"
+            if have_lmp:
+                for k in args.ranks:
+                    lam = run_lammps(scene, args.settle_steps, args.collapse_steps, k, Path(args.out) / f"n{n}_ranks{k}")
+                    row["lammps"][k] = lam
+                    line += f"; LAMMPS {k} rank{'s' if k > 1 else ''} {lam['settle_ps_s']:.3e} / {lam['collapse_ps_s']:.3e}"
+                    if lam["lost"]:
+                        line += f" ({lam['lost']} lost)"
+            print(line + "  (settle / collapse ps/s)", flush=True)
+            rounds.append(row)
+        med = lambda xs: float(np.median(xs))  # noqa: E731
+        summary = {"n": n, "dt_s": dt, "rounds": rounds,
+                   "taichidem": {seg: med([r["taichidem"][f"{seg}_ps_s"] for r in rounds]) for seg in ("settle", "collapse")}}
+        print(f"  median  taichidem: settle {summary['taichidem']['settle']:.3e}, collapse {summary['taichidem']['collapse']:.3e} ps/s")
         if have_lmp:
-            for r in args.ranks:
-                work = Path(args.out) / f"n{n}_ranks{r}"
-                lam = run_lammps(scene, args.settle_steps, args.collapse_steps, r, work)
-                row["lammps"][r] = lam
-                print(f"  LAMMPS {r} rank{'s' if r > 1 else ''}: settle {lam['settle_ps_s']:.3e} ps/s, collapse "
-                      f"{lam['collapse_ps_s']:.3e} ps/s; taichidem / LAMMPS: settle "
-                      f"{ours['settle_ps_s'] / lam['settle_ps_s']:.2f}x, collapse "
-                      f"{ours['collapse_ps_s'] / lam['collapse_ps_s']:.2f}x"
-                      + (f"; {lam['lost']} particles lost" if lam["lost"] else ""))
-            ref = row["lammps"][args.ranks[0]]
-            print(f"  cross-check (taichidem vs LAMMPS {args.ranks[0]} rank):")
-            for seg, key, va, vb, rel, tol, ok in agree(ours, ref):
+            summary["lammps"] = {}
+            for k in args.ranks:
+                lam = {seg: med([r["lammps"][k][f"{seg}_ps_s"] for r in rounds]) for seg in ("settle", "collapse")}
+                ratio = {seg: med([r["taichidem"][f"{seg}_ps_s"] / r["lammps"][k][f"{seg}_ps_s"] for r in rounds])
+                         for seg in ("settle", "collapse")}
+                summary["lammps"][k] = {"rate": lam, "ratio": ratio}
+                print(f"  median  LAMMPS {k} rank{'s' if k > 1 else ''}: settle {lam['settle']:.3e}, collapse "
+                      f"{lam['collapse']:.3e} ps/s; taichidem / LAMMPS (median of the rounds' ratios): settle "
+                      f"{ratio['settle']:.2f}x, collapse {ratio['collapse']:.2f}x")
+            ours, ref = rounds[0]["taichidem"], rounds[0]["lammps"][args.ranks[0]]
+            print(f"  cross-check, round 1 (taichidem vs LAMMPS {args.ranks[0]} rank{'s' if args.ranks[0] > 1 else ''}):")
+            checks = agree(ours, ref)
+            for seg, key, va, vb, rel, tol, ok in checks:
                 lim = f"tol {tol:.0%}" if tol else "reported"
                 print(f"    {seg:9s} {key:15s} {va:.4g} vs {vb:.4g}  ({rel:.1%}, {lim}) {'ok' if ok else 'DIFFERS'}")
-            row["agree"] = all(r[-1] for r in agree(ours, ref))
-        results.append(row)
+            summary["agree"] = all(c[-1] for c in checks)
+        results.append(summary)
     Path(args.out).mkdir(parents=True, exist_ok=True)
     (Path(args.out) / "vs_lammps.json").write_text(json.dumps(results, indent=1, default=str))
 

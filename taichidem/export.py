@@ -42,6 +42,7 @@ import numpy as np
 from . import builder
 from .laws import restitution_beta
 from .scene import Scene
+from .simulation import SKIN  # the same neighbour skin as taichidem's lists
 
 LAMMPS_VERSION = "29 Sep 2021 (Debian package lammps 20220106)"
 
@@ -161,7 +162,7 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
     lines += ["units si", "dimension 2", "atom_style sphere", "atom_modify map array",
               "boundary f f p", "comm_modify vel yes", f"read_data {data.name}",
               "thermo_modify lost ignore",  # a particle leaving the domain is dropped (taichidem keeps it)
-              f"neighbor {_f(0.25 * float(b.radius.min()))} bin", "neigh_modify delay 0 every 1 check yes",
+              f"neighbor {_f(SKIN * float(b.radius.min()))} bin", "neigh_modify delay 0 every 1 check yes",
               "pair_style granular"]
     for a in range(len(used)):
         for bb in range(a, len(used)):
