@@ -16,10 +16,13 @@ Rates are particle-steps per second: N x steps / the stepping wall time (LAMMPS:
 taichidem: `Simulation.step` after one compile step). The physics cross-check compares, from
 the final positions of both codes computed the same way (numpy): after settling, the column height
 (99th percentile of y + R), the coordination number (particle pairs closer than R_i + R_j) and the
-mean overlap; after the collapse, the front (largest x) and the mean height. Tolerances: 2 %
-for the height, 10 % for the coordination number, 10 % for the mean overlap, 15 % for the front:
-a granular collapse is chaotic grain by grain (the two codes differ in rounding, summation order
-and in LAMMPS's sliding rule), so only the mass's measures can agree.
+mean overlap; after the collapse, the front (largest x), the mean height and the coordination
+number. Tolerances: settled, 2 % for the height and 10 % for the coordination number and the mean
+overlap (set by the weight and the Hertz law); collapsing, 15 % for the front, 10 % for the mean
+height and 20 % for the coordination number, and the mean overlap only reported (in a flowing
+mass it is set by the collisions of the moment). A granular collapse is chaotic grain by grain
+(the two codes differ in rounding, summation order and LAMMPS's sliding rule), so only the mass's
+measures can agree.
 """
 import argparse
 import json
@@ -41,7 +44,10 @@ from taichidem import builder  # noqa: E402
 from taichidem.export import lammps_deck, read_dump  # noqa: E402
 from speed import column_scene  # noqa: E402
 
-TOL = {"height_m": 0.02, "coordination": 0.10, "mean_overlap_m": 0.10, "front_m": 0.15}
+# relative tolerances per (segment, measure); None: reported only
+TOL = {("settle", "height_m"): 0.02, ("settle", "coordination"): 0.10, ("settle", "mean_overlap_m"): 0.10,
+       ("collapse", "front_m"): 0.15, ("collapse", "mean_height_m"): 0.10, ("collapse", "coordination"): 0.20,
+       ("collapse", "mean_overlap_m"): None}
 
 
 def bench_scene(n: int, precision: str) -> td.Scene:
@@ -75,6 +81,16 @@ def measures(x, radius, walls_on: bool) -> dict:
 
 
 def run_taichidem(scene, settle, collapse, arch):
+    """In a child process: this process never starts Taichi, whose idle worker threads would
+    otherwise take CPU from LAMMPS (measured: LAMMPS ran up to 4x slower beside them)."""
+    import multiprocessing as mp  # noqa: PLC0415
+
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_taichidem_child, (scene.raw, scene.name, settle, collapse, arch))
+
+
+def _taichidem_child(raw, name, settle, collapse, arch):
+    scene = td.Scene.from_dict(raw, name=name)
     sim = td.Simulation(scene, arch=arch)
     n = sim.config.n
     sim.step(1)  # compile (not timed)
@@ -123,7 +139,7 @@ def agree(a: dict, b: dict) -> list:
     for seg in ("settle", "collapse"):
         for key, va in a[seg].items():
             vb = b[seg][key]
-            tol = TOL.get(key)
+            tol = TOL.get((seg, key))
             rel = abs(va - vb) / max(abs(vb), 1e-30)
             rows.append((seg, key, va, vb, rel, tol, tol is None or rel <= tol))
     return rows

@@ -1,0 +1,142 @@
+"""What each effect costs: particle-steps per second with it on and off, side by side in one run.
+
+    python benchmarks/effects.py [--clusters 1000] [--steps 3000] [--no-protocol]
+
+Stepping (`Simulation.step`, compile excluded): a column of clusters of the paper's material
+(Case2's generator, its shapes) is poured for 4 000 steps at dt = "auto"; from that one state each
+variant (the scene with one effect switched off, `[effects]`) runs --steps steps at the same dt.
+A switched-off effect compiles away (`ti.static` on the frozen Config: no kernel code, no field),
+so "off" measures what the effect costs; "bonds on, no clusters" is a spheres-only scene with
+`bonds = true` against `false`: an effect a scene does not use costs nothing.
+
+Protocol (`Simulation.run`: particles x steps / the run's whole wall time): 2 000 spheres, 0.1 s of
+collapse at the paper's dt, with the history probes (a row every 1e-3 s: kinetic energy,
+contacts, the probe particle's forces) against one row per 1 s, and with rendering (two movies at
+50 frames per simulated s, needs Vulkan) against without.
+"""
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import taichidem as td  # noqa: E402
+from taichidem import builder  # noqa: E402
+from speed import PAPER, column_scene  # noqa: E402
+
+
+def cluster_scene(count: int) -> dict:
+    R = 0.002
+    pitch = 2 * 3.5 * R * 1.05  # the bounding circle of the largest shape, spacing 1.05
+    cols = max(4, int(math.sqrt(count)))
+    width, height = cols * pitch * 1.001, math.ceil(count / cols) * pitch * 1.001
+    return {
+        "name": "effects_clusters", "simulation": {"dt": "auto", "seed": 1},
+        "domain": {"min": [-2 * width, -0.01], "max": [3 * width, 1.3 * height]},
+        "contact": {"normal": "paper", "damping": "critical", "friction": 0.05},
+        "materials": [PAPER],
+        "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]},
+                  {"name": "left", "point": [0, 0], "normal": [1, 0]},
+                  {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
+        "generators": [{"kind": "clusters", "count": count, "radius": R, "material": "soil",
+                        "region": [[0, 0], [width, height]], "spacing": 1.05}],
+    }
+
+
+def with_effects(d: dict, **effects) -> td.Scene:
+    d = dict(d, effects=dict(d.get("effects", {}), **effects))
+    return td.Scene.from_dict(d)
+
+
+def rate_from(state_npz, scene, steps):
+    """Steps `scene` (its effects) from the arrays of a saved state, at that state's dt."""
+    with np.load(state_npz) as z:
+        arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
+        import json  # noqa: PLC0415
+
+        dt = json.loads(str(z["meta"]))["dt"]
+    sim = td.Simulation(scene, slots=arrays["nb_j"].shape[1])
+    arrays["rebuild"] = np.ones(1, dtype=np.int32)  # lists for this variant's rules (bonds off: members meet)
+    sim.fields.write(arrays)
+    sim.step(1, dt=dt)
+    t = time.perf_counter()
+    sim.step(steps, dt=dt)
+    return sim.config.n * steps / (time.perf_counter() - t)
+
+
+def stepping_rows(count, steps, tmp):
+    base = cluster_scene(count)
+    sim = td.Simulation(td.Scene.from_dict(base))
+    sim.step(4000)
+    state = Path(tmp) / "poured.npz"
+    sim.save(state)
+    n = sim.config.n
+    rows = []
+    all_on = rate_from(state, td.Scene.from_dict(base), steps)
+    for eff in ("friction", "rotation", "damping", "bonds"):
+        off = rate_from(state, with_effects(base, **{eff: False}), steps)
+        on = rate_from(state, td.Scene.from_dict(base), steps)
+        rows.append((f"{eff} ({n} particles in {count} clusters)", on, off))
+    # an effect the scene does not use: bonds in a spheres-only scene
+    sph = column_scene(4 * count, "f32")
+    sph["simulation"]["dt"] = "auto"
+    s2 = td.Simulation(td.Scene.from_dict(sph))
+    s2.step(4000)
+    st2 = Path(tmp) / "spheres.npz"
+    s2.save(st2)
+    on = rate_from(st2, with_effects(sph, bonds=True), steps)
+    off = rate_from(st2, with_effects(sph, bonds=False), steps)
+    rows.append((f"bonds on, no clusters ({4 * count} spheres)", on, off))
+    return all_on, rows
+
+
+def protocol_rows(tmp):
+    d = column_scene(2000, "f32")
+    d["phases"] = [{"name": "collapse", "remove_walls": ["left", "right"], "duration": 0.1,
+                    "initial_state": True}]
+    rows = []
+
+    def run(**output):
+        sc = td.Scene.from_dict(dict(d, output=dict({"checkpoint_every_wall_s": 1e6}, **output)))
+        sim = td.Simulation(sc)
+        s = sim.run(Path(tmp) / f"run_{len(list(Path(tmp).iterdir()))}", render=output.get("render", False))
+        return s["particles"] * s["steps"] / s["wall_time_s"]  # the whole run, not just stepping
+
+    run(history_interval=1e-3)  # compile once (not counted)
+    on, off = run(history_interval=1e-3), run(history_interval=1.0)
+    rows.append(("history probes (a row every 1e-3 s vs every 1 s), 2 000 spheres", on, off))
+    try:
+        from taichidem.render import check_vulkan  # noqa: PLC0415
+
+        check_vulkan()
+        run(render=True)
+        on, off = run(render=True), run()
+        rows.append(("rendering (2 movies, 50 frames per simulated s), 2 000 spheres", on, off))
+    except Exception as e:  # noqa: BLE001
+        print(f"(rendering row skipped: {e})")
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clusters", type=int, default=1000)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--no-protocol", action="store_true")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        all_on, rows = stepping_rows(args.clusters, args.steps, tmp)
+        if not args.no_protocol:
+            rows += protocol_rows(tmp)
+    print(f"all effects on: {all_on:.3e} particle-steps/s (clusters)")
+    print("| effect | on (ps/s) | off (ps/s) | cost of the effect (off / on - 1) |")
+    print("| --- | --- | --- | --- |")
+    for name, on, off in rows:
+        print(f"| {name} | {on:.3e} | {off:.3e} | {off / on - 1:+.0%} |")
+
+
+if __name__ == "__main__":
+    main()
