@@ -2,15 +2,21 @@
 
     python benchmarks/scaling.py [--sizes 1000 10000 100000 1000000] [--arch cpu|cuda|vulkan]
 
-Each N: the square column of `speed.py` (R = 2 mm, a jittered near-touching lattice in a box as
-wide as it is tall), the paper's law at dt = "auto"; the first 200 steps (falling onto first
-contacts) are not timed, then `--steps-budget / N` steps are (at least 100). Memory: the bytes of
+Each N: the square column of `speed.py` (R = 2 mm, a square lattice as wide as it is tall, here
+touching: spacing 1, no jitter), squeezed by 1 % towards its bottom-left corner so that every
+particle starts in contact with its 4 lattice neighbours at once, whatever N (a dense state like
+a settled one, about 4 contacts per particle, without the 1e5 steps a tall column takes to
+settle; under the paper's incremental law the initial overlaps carry no force, eq 2.28, so
+nothing is flung apart). The paper's law at dt = "auto"; 50 steps (compile) are not timed, then
+`--steps-budget / N` steps are (at least 100). Memory: the bytes of
 all Taichi fields (state and its backup, model data, neighbour slots, cell grid) / N, and the
 process's resident set after the run / N (Python and Taichi included). The kernel path (serial or
 parallel) is the one the Simulation chooses for N.
 """
 import argparse
 import platform
+
+import numpy as np
 import resource
 import sys
 import time
@@ -32,6 +38,8 @@ def main():
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--precision", default="f32")
     ap.add_argument("--steps-budget", type=float, default=4e7, help="particle-steps timed per N")
+    ap.add_argument("--mode", choices=["auto", "serial", "parallel"], default="auto",
+                    help="kernel path: by N (auto), or forced")
     args = ap.parse_args()
     print(f"taichidem {td.__version__}, taichi {'.'.join(map(str, __import__('taichi').__version__))}, "
           f"{platform.machine()}, arch={args.arch}, {args.precision}")
@@ -39,10 +47,15 @@ def main():
           f"{'RSS B/particle':>15} {'build s':>8}")
     for n in args.sizes:
         t = time.perf_counter()
-        scene = td.Scene.from_dict(column_scene(n, args.precision))
-        scene = scene.with_overrides(['simulation.dt="auto"'])
-        sim = td.Simulation(scene, arch=args.arch)
-        sim.step(200)  # compile and first contacts
+        d = column_scene(n, args.precision, spacing=1.0)
+        d["simulation"]["dt"] = "auto"
+        d["generators"][0]["jitter"] = 0.0
+        sim = td.Simulation(td.Scene.from_dict(d), arch=args.arch,
+                            serial={"auto": None, "serial": True, "parallel": False}[args.mode])
+        x = sim.state()["x"]
+        x = x.min(axis=0) + 0.99 * (x - x.min(axis=0))  # every lattice neighbour overlaps by 1 % of 2R
+        sim.fields.write({"x": x, "x_ref": x, "rebuild": np.ones(1, dtype=np.int32)})
+        sim.step(50)  # compile
         build = time.perf_counter() - t
         steps = max(100, int(args.steps_budget / n))
         t = time.perf_counter()

@@ -1,6 +1,7 @@
 """`taichidem export lammps`: the deck's content, and (when LAMMPS is installed, as in CI) the same
 small scenes run by both codes agreeing."""
 import math
+import os
 import shutil
 import subprocess
 
@@ -69,7 +70,8 @@ def _both(scene, steps, tmp_path):
     return sim.state(), read_dump(tmp_path / "final.dump")
 
 
-needs_lammps = pytest.mark.skipif(shutil.which("lmp") is None and not __import__("os").environ.get("TAICHIDEM_REQUIRE_LAMMPS"),
+# skipped without LAMMPS, except where TAICHIDEM_REQUIRE_LAMMPS=1 (CI) makes that a failure
+needs_lammps = pytest.mark.skipif(shutil.which("lmp") is None and not os.environ.get("TAICHIDEM_REQUIRE_LAMMPS"),
                                   reason="LAMMPS (lmp) not installed: apt-get install lammps")
 
 
