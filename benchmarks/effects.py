@@ -9,7 +9,9 @@ A switched-off effect compiles away (`ti.static` on the frozen Config: no kernel
 so "off" measures what the effect costs; "bonds on, no clusters" is a spheres-only scene with
 `bonds = true` against `false`: an effect a scene does not use costs nothing.
 
-Protocol (`Simulation.run`: particles x steps / the run's whole wall time): 2 000 spheres, 0.1 s of
+Each row: --rounds pairs (on, off) measured back to back, medians (the VM's speed swings by up
+to 3x within minutes). Protocol (`Simulation.run`: particles x steps / the run's whole wall
+time): 2 000 spheres, 0.05 s of
 collapse at the paper's dt, with the history probes (a row every 1e-3 s: kinetic energy,
 contacts, the probe particle's forces) against one row per 1 s, and with rendering (two movies at
 50 frames per simulated s, needs Vulkan) against without.
@@ -31,7 +33,7 @@ from speed import PAPER, column_scene  # noqa: E402
 
 def cluster_scene(count: int) -> dict:
     R = 0.002
-    pitch = 2 * 3.5 * R * 1.05  # the bounding circle of the largest shape, spacing 1.05
+    pitch = 2 * 3.6 * R * 1.05  # (a bit more than) the bounding circle of the largest shape, spacing 1.05
     cols = max(4, int(math.sqrt(count)))
     width, height = cols * pitch * 1.001, math.ceil(count / cols) * pitch * 1.001
     return {
@@ -52,15 +54,19 @@ def with_effects(d: dict, **effects) -> td.Scene:
     return td.Scene.from_dict(d)
 
 
-def rate_from(state_npz, scene, steps):
-    """Steps `scene` (its effects) from the arrays of a saved state, at that state's dt."""
-    with np.load(state_npz) as z:
-        arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
-        import json  # noqa: PLC0415
+def load_state(npz):
+    import json  # noqa: PLC0415
 
+    with np.load(npz) as z:
+        arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
         dt = json.loads(str(z["meta"]))["dt"]
-    sim = td.Simulation(scene, slots=arrays["nb_j"].shape[1])
-    arrays["rebuild"] = np.ones(1, dtype=np.int32)  # lists for this variant's rules (bonds off: members meet)
+    arrays["rebuild"] = np.ones(1, dtype=np.int32)  # lists for each variant's rules (bonds off: members meet)
+    return arrays, dt
+
+
+def rate(sim, state, steps):
+    """Steps `sim` from `state` (arrays, dt): particle-steps per second."""
+    arrays, dt = state
     sim.fields.write(arrays)
     sim.step(1, dt=dt)
     t = time.perf_counter()
@@ -68,54 +74,67 @@ def rate_from(state_npz, scene, steps):
     return sim.config.n * steps / (time.perf_counter() - t)
 
 
-def stepping_rows(count, steps, tmp):
+def interleaved(make_on, make_off, measure, rounds):
+    """Median over rounds of on and off measured back to back, and the median of their ratios:
+    this VM's speed swings by up to 3x within minutes, so only neighbours in time compare."""
+    on_sim, off_sim = make_on(), make_off()
+    ons, offs = [], []
+    for _ in range(rounds):
+        ons.append(measure(on_sim))
+        offs.append(measure(off_sim))
+    ratio = float(np.median([b / a for a, b in zip(ons, offs)]))
+    return float(np.median(ons)), float(np.median(offs)), ratio
+
+
+def stepping_rows(count, steps, rounds, tmp):
     base = cluster_scene(count)
     sim = td.Simulation(td.Scene.from_dict(base))
     sim.step(4000)
-    state = Path(tmp) / "poured.npz"
-    sim.save(state)
+    sim.save(Path(tmp) / "poured.npz")
+    state = load_state(Path(tmp) / "poured.npz")
     n = sim.config.n
     rows = []
-    all_on = rate_from(state, td.Scene.from_dict(base), steps)
     for eff in ("friction", "rotation", "damping", "bonds"):
-        off = rate_from(state, with_effects(base, **{eff: False}), steps)
-        on = rate_from(state, td.Scene.from_dict(base), steps)
-        rows.append((f"{eff} ({n} particles in {count} clusters)", on, off))
-    # an effect the scene does not use: bonds in a spheres-only scene
+        on, off, ratio = interleaved(lambda: td.Simulation(td.Scene.from_dict(base)),
+                                     lambda: td.Simulation(with_effects(base, **{eff: False})),
+                                     lambda s: rate(s, state, steps), rounds)
+        rows.append((f"{eff} ({n} particles in {count} clusters)", on, off, ratio))
+    # an effect the scene does not use: bonds in a spheres-only scene (the same compiled kernels)
     sph = column_scene(4 * count, "f32")
     sph["simulation"]["dt"] = "auto"
     s2 = td.Simulation(td.Scene.from_dict(sph))
     s2.step(4000)
-    st2 = Path(tmp) / "spheres.npz"
-    s2.save(st2)
-    on = rate_from(st2, with_effects(sph, bonds=True), steps)
-    off = rate_from(st2, with_effects(sph, bonds=False), steps)
-    rows.append((f"bonds on, no clusters ({4 * count} spheres)", on, off))
-    return all_on, rows
+    s2.save(Path(tmp) / "spheres.npz")
+    st2 = load_state(Path(tmp) / "spheres.npz")
+    on, off, ratio = interleaved(lambda: td.Simulation(with_effects(sph, bonds=True)),
+                                 lambda: td.Simulation(with_effects(sph, bonds=False)),
+                                 lambda s: rate(s, st2, steps), rounds)
+    rows.append((f"bonds on, no clusters ({4 * count} spheres)", on, off, ratio))
+    return rows
 
 
-def protocol_rows(tmp):
+def protocol_rows(rounds, tmp):
     d = column_scene(2000, "f32")
-    d["phases"] = [{"name": "collapse", "remove_walls": ["left", "right"], "duration": 0.1,
+    d["phases"] = [{"name": "collapse", "remove_walls": ["left", "right"], "duration": 0.05,
                     "initial_state": True}]
-    rows = []
+    counter = iter(range(10 ** 6))
 
-    def run(**output):
+    def run(output):
         sc = td.Scene.from_dict(dict(d, output=dict({"checkpoint_every_wall_s": 1e6}, **output)))
-        sim = td.Simulation(sc)
-        s = sim.run(Path(tmp) / f"run_{len(list(Path(tmp).iterdir()))}", render=output.get("render", False))
+        s = td.Simulation(sc).run(Path(tmp) / f"run_{next(counter)}", render=output.get("render", False))
         return s["particles"] * s["steps"] / s["wall_time_s"]  # the whole run, not just stepping
 
-    run(history_interval=1e-3)  # compile once (not counted)
-    on, off = run(history_interval=1e-3), run(history_interval=1.0)
-    rows.append(("history probes (a row every 1e-3 s vs every 1 s), 2 000 spheres", on, off))
+    rows = []
+    run({"history_interval": 1e-3})  # compile once (not counted)
+    on, off, ratio = interleaved(lambda: {"history_interval": 1e-3}, lambda: {"history_interval": 1.0}, run, rounds)
+    rows.append(("history probes (a row every 1e-3 s vs every 1 s), 2 000 spheres", on, off, ratio))
     try:
         from taichidem.render import check_vulkan  # noqa: PLC0415
 
         check_vulkan()
-        run(render=True)
-        on, off = run(render=True), run()
-        rows.append(("rendering (2 movies, 50 frames per simulated s), 2 000 spheres", on, off))
+        run({"render": True})
+        on, off, ratio = interleaved(lambda: {"render": True}, lambda: {}, run, rounds)
+        rows.append(("rendering (2 movies, 50 frames per simulated s), 2 000 spheres", on, off, ratio))
     except Exception as e:  # noqa: BLE001
         print(f"(rendering row skipped: {e})")
     return rows
@@ -125,17 +144,18 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--clusters", type=int, default=1000)
     ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--rounds", type=int, default=5, help="on/off pairs measured back to back")
     ap.add_argument("--no-protocol", action="store_true")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        all_on, rows = stepping_rows(args.clusters, args.steps, tmp)
+        rows = stepping_rows(args.clusters, args.steps, args.rounds, tmp)
         if not args.no_protocol:
-            rows += protocol_rows(tmp)
-    print(f"all effects on: {all_on:.3e} particle-steps/s (clusters)")
-    print("| effect | on (ps/s) | off (ps/s) | cost of the effect (off / on - 1) |")
+            rows += protocol_rows(args.rounds, tmp)
+    print(f"medians of {args.rounds} back-to-back on/off pairs")
+    print("| effect | on (ps/s) | off (ps/s) | what the effect costs: median of off / on, - 1 |")
     print("| --- | --- | --- | --- |")
-    for name, on, off in rows:
-        print(f"| {name} | {on:.3e} | {off:.3e} | {off / on - 1:+.0%} |")
+    for name, on, off, ratio in rows:
+        print(f"| {name} | {on:.3e} | {off:.3e} | {ratio - 1:+.0%} |")
 
 
 if __name__ == "__main__":
