@@ -236,6 +236,40 @@ def test_checkpoint_moves_between_kernel_paths(tmp_path):
     assert np.array_equal(a.state()["x"], c.state()["x"])
 
 
+def test_checkpoint_with_full_lists_loads_as_half_lists(tmp_path):
+    """A checkpoint of taichidem 0.1's parallel path (each pair in both rows) loads into today's
+    half lists with every contact's history, and continues bit-identically."""
+    import json
+
+    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
+    a = td.Simulation(sc)
+    a.step(3000)
+    a.save(tmp_path / "half.npz")
+    with np.load(tmp_path / "half.npz") as z:
+        meta = json.loads(str(z["meta"]))
+        f = {k[len("field_"):]: z[k].copy() for k in z.files if k.startswith("field_")}
+    names = [k for k in ("nb_j", "c_touch", "c_en", "c_fn", "c_es", "c_fs") if k in f]
+    S = f["nb_j"].shape[1]
+    for i in range(len(f["nb_count"])):  # mirror every pair into its partner's row, in front
+        for k in range(f["nb_count"][i]):
+            j = int(f["nb_j"][i, k])
+            if j > i:
+                row = {nm: f[nm][j, :f["nb_count"][j]].copy() for nm in names}
+                for nm in names:
+                    f[nm][j, 0] = i if nm == "nb_j" else f[nm][i, k]
+                    f[nm][j, 1:f["nb_count"][j] + 1] = row[nm]
+                f["nb_count"][j] += 1
+                assert f["nb_count"][j] <= S
+    meta["half_lists"] = False
+    np.savez(tmp_path / "full.npz", meta=np.array(json.dumps(meta)), **{f"field_{k}": v for k, v in f.items()})
+    b = td.Simulation.load(tmp_path / "full.npz")
+    c0, c1 = a.contacts(), b.contacts()
+    assert sorted(zip(c0["i"], c0["j"], c0["normal_force"])) == sorted(zip(c1["i"], c1["j"], c1["normal_force"]))
+    a.step(2000)
+    b.step(2000)
+    assert np.array_equal(a.state()["x"], b.state()["x"])
+
+
 def test_overflowing_neighbour_slots_regrow_and_redo():
     """Start with 2 slots per particle: the first chunk overflows, is redone with more room, and
     gives exactly what a run with room from the start gives."""
