@@ -424,7 +424,7 @@ def make_kernels(cfg: Config, f: Fields):
 
     @ti.func
     def rebuild_row(i):
-        """Particle i's Verlet list: every particle within R_i + R_j + skin in the 9 cells around,
+        """Particle i's Verlet list: every particle j > i within R_i + R_j + skin in the 9 cells around,
         every wall within R_i + skin; history moves with the partner. Writes row i only, so the
         rows can be rebuilt inside the parallel force loop."""
         # this particle's history, copied so its slots can be rewritten in place
@@ -444,20 +444,23 @@ def make_kernels(cfg: Config, f: Fields):
         Ri = f.radius[i]
         found = 0
         cx, cy = cell_of(xi)
-        for q in range(9 + cfg.n_walls):  # the 3 x 3 cells around, row by row; then the walls
+        # the 3 x 3 cells around, a row of 3 at a time: cells are numbered along x, so a row's
+        # particles are one run of the sorted array (3 short loops instead of 9); then the walls
+        for q in range(3 + cfg.n_walls):
             lo = 0
             hi = 0
-            if q < 9:
-                qx = cx + q % 3 - 1
-                qy = cy + q // 3 - 1
-                if 0 <= qx < nx and 0 <= qy < ny:
-                    lo = f.cell_start[qy * nx + qx]
-                    hi = lo + f.cell_count[qy * nx + qx]
+            if q < 3:
+                qy = cy + q - 1
+                if 0 <= qy < ny:
+                    first = qy * nx + ti.max(cx - 1, 0)
+                    last = qy * nx + ti.min(cx + 1, nx - 1)
+                    lo = f.cell_start[first]
+                    hi = f.cell_start[last] + f.cell_count[last]
             else:
                 lo = -1
                 hi = 0
             for s in range(lo, hi):
-                j = -1 - (q - 9)  # a wall
+                j = -1 - (q - 3)  # a wall
                 near = False
                 if s >= 0:
                     j = f.cell_particles[s]
@@ -468,7 +471,7 @@ def make_kernels(cfg: Config, f: Fields):
                         if ti.static(cfg.bonds):  # bonded members meet through their bonds only
                             near = near and not (f.cluster[i] >= 0 and f.cluster[i] == f.cluster[j])
                 else:
-                    w = q - 9
+                    w = q - 3
                     near = f.w_on[w] != 0 and ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w]) < Ri + skin
                 if near:
                     if found < S:
