@@ -137,7 +137,11 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             # taichidem's pair dashpot mass: the harmonic mean (2 x LAMMPS's reduced m_eff) or the
             # reduced mass; a wall's: the particle's mass, as LAMMPS's m_eff
             mass_factor = 1.0 if (wall or c.damping_mass == "reduced") else 2.0
-            damp = ("tsuji", tsuji_cor(beta * math.sqrt(mass_factor)))
+            alpha = beta * math.sqrt(mass_factor)
+            if alpha > tsuji_alpha(0.0):
+                weak.append(f"restitution {c.restitution} ({'walls' if wall else 'pairs'}): taichidem's dashpot "
+                            f"needs alpha = {alpha:.3g}, LAMMPS's tsuji reaches {tsuji_alpha(0.0):.4f} (e = 0)")
+            damp = ("tsuji", tsuji_cor(alpha))
         elif fx.damping and c.damping == "critical":
             damp = ("tsuji", 0.0)
         else:
@@ -156,21 +160,24 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             tang = "linear_nohistory 0 0"
         return f"{normal} damping {damp[0]} tangential {tang} limit_damping"
 
-    lines = [f"# LAMMPS input deck written by taichidem export lammps (for LAMMPS {LAMMPS_VERSION})",
-             f"# scene {scene.name} ({scene.source}): {b.n} particles, {len(b.wall_names)} walls"]
-    lines += [f"# not the same as taichidem: {u}" for u in unmapped] or ["# every feature of this scene maps"]
-    lines += ["units si", "dimension 2", "atom_style sphere", "atom_modify map array",
-              "boundary f f p", "comm_modify vel yes", f"read_data {data.name}",
-              "thermo_modify lost ignore",  # a particle leaving the domain is dropped (taichidem keeps it)
-              f"neighbor {_f(SKIN * float(b.radius.min()))} bin", "neigh_modify delay 0 every 1 check yes",
-              "pair_style granular"]
+    weak = []  # dashpots LAMMPS cannot reach, found while writing the coefficients
+    pair_lines = []
     for a in range(len(used)):
         for bb in range(a, len(used)):
             ma, mb = mats[a], mats[bb]
             # LAMMPS mixes hertz/material E, nu of identical types to E / (2 (1 - nu^2)); for unlike
             # types the written E and nu are those that give taichidem's E* (nu the mean)
             nu = ma.poisson_ratio if a == bb else 0.5 * (ma.poisson_ratio + mb.poisson_ratio)
-            lines.append(f"pair_coeff {a + 1} {bb + 1} {coeffs(e_star(ma, mb), shear_ratio(ma, mb), False, nu)}")
+            pair_lines.append(f"pair_coeff {a + 1} {bb + 1} {coeffs(e_star(ma, mb), shear_ratio(ma, mb), False, nu)}")
+    wall_coeffs = {k: coeffs(e_star(m), shear_ratio(m), True, m.poisson_ratio) for k, m in enumerate(mats)}
+    unmapped += sorted(set(weak))
+    lines = [f"# LAMMPS input deck written by taichidem export lammps (for LAMMPS {LAMMPS_VERSION})",
+             f"# scene {scene.name} ({scene.source}): {b.n} particles, {len(b.wall_names)} walls"]
+    lines += [f"# not the same as taichidem: {u}" for u in unmapped] or ["# every feature of this scene maps"]
+    lines += ["units si", "dimension 2", "atom_style sphere", "atom_modify map array",
+              "boundary f f p", "comm_modify vel yes", f"read_data {data.name}",
+              f"neighbor {_f(SKIN * float(b.radius.min()))} bin", "neigh_modify delay 0 every 1 check yes",
+              "pair_style granular"] + pair_lines
     for k, m in enumerate(mats):
         lines.append(f"group mat{k + 1} type {k + 1}")
     for w, name in enumerate(b.wall_names):
@@ -183,7 +190,7 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
         for k, m in enumerate(mats):
             style = "wall/gran" if plane else "wall/gran/region"
             lines.append(f"fix wall_{name}_{k + 1} mat{k + 1} {style} granular "
-                         f"{coeffs(e_star(m), shear_ratio(m), True, m.poisson_ratio)} {plane or f'region wall_{name}'}")
+                         f"{wall_coeffs[k]} {plane or f'region wall_{name}'}")
     rot = fx.rotation
     lines.append("fix integrate all " + ("nve/sphere" + (" disc" if sim.inertia == "disk" else "") if rot else "nve"))
     lines.append("fix plane all enforce2d")
@@ -192,7 +199,10 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
     if gmag > 0:
         lines.append(f"fix gravity all gravity {_f(gmag)} vector {_f(g[0] / gmag)} {_f(g[1] / gmag)} 0")
     lines += ["variable speed atom sqrt(vx*vx+vy*vy)", "compute vmax all reduce max v_speed",
-              "variable vmax equal c_vmax", "thermo_style custom step time ke c_vmax", "thermo 10000"]
+              "variable vmax equal c_vmax", "thermo_style custom step time ke c_vmax", "thermo 10000",
+              # after thermo_style, which resets it: a particle leaving the domain is dropped
+              # (taichidem keeps it) instead of stopping the run
+              "thermo_modify lost ignore"]
 
     scene_dt = builder.resolve_dt(scene, b, None)
     if steps is not None:

@@ -95,3 +95,13 @@ def test_lammps_bounces_like_taichidem(tmp_path):
     ours, lmp = _both(scene, 2_000, tmp_path)  # 4 ms: the impact (about 1 ms) is over
     assert ours["v"][0, 1] > 0.05  # bounced
     assert ours["v"][0, 1] == pytest.approx(lmp["vy"][0], rel=0.01)
+
+
+def test_a_dashpot_lammps_cannot_reach_is_named(tmp_path):
+    """At a low restitution taichidem's dashpot is stronger than any tsuji coefficient: said."""
+    d = _column(1).raw
+    d["contact"] = dict(d["contact"], restitution=0.02, damping_mass="particle")
+    info = lammps_deck(td.Scene.from_dict(d), tmp_path)
+    assert any("tsuji reaches" in u for u in info["unmapped"])
+    assert not any("tsuji reaches" in u for u in lammps_deck(_column(1), tmp_path / "b")["unmapped"])
+    assert "thermo_modify lost ignore" in info["deck"].read_text().split("thermo_style")[1]  # after it
