@@ -73,15 +73,13 @@ def _prepare(args) -> tuple[Scene, builder.Bodies, list]:
     bodies = builder.build(scene)
     critical = builder.critical_dt(scene, bodies)
     plan = []
-    phases = scene.phases or (None,)
-    for k, ph in enumerate(phases):
-        dt = builder.resolve_dt(scene, bodies, ph.dt if ph else None)
-        key = f"phases[{k}].dt" if ph and ph.dt is not None else "[simulation].dt"
+    for k, ph in enumerate(scene.run_phases()):
+        dt = builder.resolve_dt(scene, bodies, ph.dt)
+        key = f"phases[{k}].dt" if ph.dt is not None else "[simulation].dt"
         if dt > critical and not args.force:
             raise SceneError(scene.source, key, f"{dt:.3g} s is above the critical estimate {critical:.3g} s",
                              "lower it, use \"auto\", or pass --force to run anyway")
-        duration = ph.duration if ph else scene.simulation.duration
-        plan.append((ph.name if ph else "run", dt, duration, round(duration / dt)))
+        plan.append((ph.name, dt, ph.duration, round(ph.duration / dt)))
     return scene, bodies, plan
 
 

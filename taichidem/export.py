@@ -93,8 +93,6 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
         unmapped.append("integrator = \"euler\": LAMMPS integrates with velocity Verlet")
     if sim.precision == "f32":
         unmapped.append("precision = \"f32\": LAMMPS computes in double")
-    if c.shear_ratio is not None and c.normal != "linear":
-        pass  # an explicit K_s/K_n maps exactly (k_t is written out)
 
     # ---- data file: one atom type per material used
     used = sorted(set(int(m) for m in b.material))
@@ -117,17 +115,18 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             for i in range(b.n):
                 fh.write(f"{i + 1} {_f(b.v[i, 0])} {_f(b.v[i, 1])} 0 0 0 {_f(b.omega[i])}\n")
 
-    # ---- contact coefficients, per pair of types and per (wall, type)
-    def e_star(ma, mb=None):
-        ca = (1 - ma.poisson_ratio**2) / ma.young_modulus
-        cb = 0.0 if mb is None else (1 - mb.poisson_ratio**2) / mb.young_modulus
-        return 1.0 / (ca + cb)
+    # ---- contact coefficients, per pair of types and per (wall, type), from the builder's
+    # per-particle compliance (1 - nu^2) / E and Mindlin ratio, combined as the kernels do
+    first = [int(np.flatnonzero(b.material == m)[0]) for m in used]
+    compliance, mindlin = b.compliance[first], b.shear_ratio[first]
 
-    def shear_ratio(ma, mb=None):
+    def e_star(ka, kb=None):
+        return 1.0 / (compliance[ka] + (0.0 if kb is None else compliance[kb]))
+
+    def shear_ratio(ka, kb=None):
         if c.shear_ratio is not None:
             return c.shear_ratio
-        r = lambda m: 2 * (1 - m.poisson_ratio) / (2 - m.poisson_ratio)
-        return r(ma) if mb is None else 0.5 * (r(ma) + r(mb))
+        return mindlin[ka] if kb is None else 0.5 * (mindlin[ka] + mindlin[kb])
 
     def coeffs(Es, ratio, wall, nu):
         """The model words of one pair_coeff / wall fix: normal, damping, tangential."""
@@ -168,8 +167,8 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             # LAMMPS mixes hertz/material E, nu of identical types to E / (2 (1 - nu^2)); for unlike
             # types the written E and nu are those that give taichidem's E* (nu the mean)
             nu = ma.poisson_ratio if a == bb else 0.5 * (ma.poisson_ratio + mb.poisson_ratio)
-            pair_lines.append(f"pair_coeff {a + 1} {bb + 1} {coeffs(e_star(ma, mb), shear_ratio(ma, mb), False, nu)}")
-    wall_coeffs = {k: coeffs(e_star(m), shear_ratio(m), True, m.poisson_ratio) for k, m in enumerate(mats)}
+            pair_lines.append(f"pair_coeff {a + 1} {bb + 1} {coeffs(e_star(a, bb), shear_ratio(a, bb), False, nu)}")
+    wall_coeffs = {k: coeffs(e_star(k), shear_ratio(k), True, m.poisson_ratio) for k, m in enumerate(mats)}
     unmapped += sorted(set(weak))
     lines = [f"# LAMMPS input deck written by taichidem export lammps (for LAMMPS {LAMMPS_VERSION})",
              f"# scene {scene.name} ({scene.source}): {b.n} particles, {len(b.wall_names)} walls"]
@@ -208,9 +207,7 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
     if steps is not None:
         lines += [f"timestep {_f(dt if dt is not None else scene_dt)}", f"run {int(steps)}"]
     else:
-        phases = scene.phases or (type("P", (), {"remove_walls": (), "dt": None, "until": "duration",
-                                                 "duration": sim.duration, "rest_speed": 0.0, "name": "run"})(),)
-        for k, ph in enumerate(phases):
+        for k, ph in enumerate(scene.run_phases()):
             lines.append(f"# phase {k}: {ph.name}")
             for name in ph.remove_walls:
                 lines += [f"unfix wall_{name}_{m + 1}" for m in range(len(mats))]

@@ -193,7 +193,7 @@ class _Run:
 
     def __init__(self, sim, out, progress, state: dict | None):
         self.sim, self.scene, self.out, self.progress = sim, sim.scene, out, progress
-        self.phases = self.scene.phases or (_default_phase(self.scene),)
+        self.phases = self.scene.run_phases()
         self.rec = None
         self.stop = None
         self.wall0 = _time.perf_counter()
@@ -381,8 +381,3 @@ def _initial_state(path, sim) -> dict:
         x = z["field_x"].astype(np.float64)
     return {"x": x, "radius": sim.bodies.radius, "cluster": sim.bodies.cluster}
 
-
-def _default_phase(scene):
-    from .scene import Phase
-
-    return Phase(name="run", until="duration", duration=scene.simulation.duration)

@@ -331,6 +331,10 @@ class Scene:
         return Scene.from_dict(apply_overrides(self.raw, overrides, self.source), self.name, self.source)
 
     # ----------------------------------------------------------------------------------------
+    def run_phases(self) -> tuple[Phase, ...]:
+        """The phases a run goes through: [[phases]], or one phase of [simulation] duration."""
+        return self.phases or (Phase(name="run", until="duration", duration=self.simulation.duration),)
+
     def material_index(self, name: str) -> int:
         return [m.name for m in self.materials].index(name)
 

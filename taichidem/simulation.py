@@ -95,7 +95,7 @@ def _to_half_lists(a: dict) -> dict:
     contact's history: drop the entries j < i."""
     out = dict(a)
     names = ["nb_j"] + [k for k in ("c_touch", "c_en", "c_fn", "c_es", "c_fs") if k in a]
-    n, S = a["nb_j"].shape
+    n = len(a["nb_count"])
     for nm in names:
         out[nm] = np.zeros_like(a[nm]) if nm != "nb_j" else np.full_like(a[nm], -2)
     count = np.zeros(n, dtype=a["nb_count"].dtype)
