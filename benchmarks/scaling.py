@@ -10,8 +10,8 @@ settle; under the paper's incremental law the initial overlaps carry no force, e
 nothing is flung apart). The paper's law at dt = "auto"; 50 steps (compile) are not timed, then
 `--steps-budget / N` steps are (at least 100). Memory: the bytes of
 all Taichi fields (state and its backup, model data, neighbour slots, cell grid) / N, and the
-process's resident set after the run / N (Python and Taichi included). The kernel path (serial or
-parallel) is the one the Simulation chooses for N.
+process's resident set after the run / N (Python and Taichi included). The kernel path (serial,
+team or parallel) is the one the Simulation chooses for N, unless `--mode` names one.
 """
 import argparse
 import platform
@@ -38,7 +38,7 @@ def main():
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--precision", default="f32")
     ap.add_argument("--steps-budget", type=float, default=4e7, help="particle-steps timed per N")
-    ap.add_argument("--mode", choices=["auto", "serial", "parallel"], default="auto",
+    ap.add_argument("--mode", choices=["auto", "serial", "team", "parallel"], default="auto",
                     help="kernel path: by N (auto), or forced")
     args = ap.parse_args()
     print(f"taichidem {td.__version__}, taichi {'.'.join(map(str, __import__('taichi').__version__))}, "
@@ -51,7 +51,7 @@ def main():
         d["simulation"]["dt"] = "auto"
         d["generators"][0]["jitter"] = 0.0
         sim = td.Simulation(td.Scene.from_dict(d), arch=args.arch,
-                            serial={"auto": None, "serial": True, "parallel": False}[args.mode])
+                            kernel_path=None if args.mode == "auto" else args.mode)
         x = sim.state()["x"]
         x = x.min(axis=0) + 0.99 * (x - x.min(axis=0))  # every lattice neighbour overlaps by 1 % of 2R
         sim.fields.write({"x": x, "x_ref": x, "rebuild": np.ones(1, dtype=np.int32)})
@@ -62,7 +62,7 @@ def main():
         sim.step(steps)
         rate = n * steps / (time.perf_counter() - t)
         z = 2 * len(sim.contacts()["i"]) / n
-        path = "serial" if sim.config.serial else "parallel"
+        path = sim.path
         print(f"{n:>8} {path:>8} {steps:>6} {rate:>10.3e} {z:>18.2f} {sim.fields.nbytes / n:>17.0f} "
               f"{rss_bytes() / n:>15.0f} {build:>8.1f}", flush=True)
         sim.fields.destroy()

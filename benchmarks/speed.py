@@ -50,7 +50,7 @@ def main():
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--precision", default="f32")
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--mode", choices=["auto", "serial", "parallel"], default="auto",
+    ap.add_argument("--mode", choices=["auto", "serial", "team", "parallel"], default="auto",
                     help="kernel path: by N (auto), or forced")
     args = ap.parse_args()
     print(f"taichidem {td.__version__}, taichi {__import__('taichi').__version__}, {platform.processor() or platform.machine()},"
@@ -58,7 +58,7 @@ def main():
     print(f"{'N':>7} {'mode':>8} {'pour ps/s':>11} {'collapse ps/s':>14} {'contacts/particle':>18}")
     for n in args.sizes:
         scene = td.Scene.from_dict(column_scene(n, args.precision))
-        sim = td.Simulation(scene, arch=args.arch, serial={"auto": None, "serial": True, "parallel": False}[args.mode])
+        sim = td.Simulation(scene, arch=args.arch, kernel_path=None if args.mode == "auto" else args.mode)
         dt_fill = builder.resolve_dt(scene, sim.bodies, "auto")
         sim.step(1, dt=dt_fill)  # compile
         pour = timed(sim, args.steps, dt_fill)
@@ -69,7 +69,7 @@ def main():
         sim.remove_walls(["left", "right"])
         collapse = timed(sim, args.steps, 2e-6)
         z = 2 * len(sim.contacts()["i"]) / n
-        mode = "serial" if sim.config.serial else "parallel"
+        mode = sim.path
         print(f"{n:>7} {mode:>8} {pour:>11.3e} {collapse:>14.3e} {z:>18.2f}", flush=True)
 
 

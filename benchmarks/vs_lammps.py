@@ -103,7 +103,7 @@ def _taichidem_child(raw, name, settle, collapse, arch):
     st = sim.state()
     m2 = measures(st["x"], st["radius"], False)
     return {"settle_ps_s": n * (settle - 1) / t_settle, "collapse_ps_s": n * (collapse - 1) / t_coll,
-            "settle": m1, "collapse": m2, "mode": "serial" if sim.config.serial else "parallel"}
+            "settle": m1, "collapse": m2, "mode": sim.path}
 
 
 def run_lammps(scene, settle, collapse, ranks, work: Path):

@@ -13,15 +13,17 @@ One step:
      once, owned by its lower index), and every wall within R_i + skin. Contact history lives in
      the neighbour slots and moves with them at a rebuild. A list longer than its slots raises
      `overflow`; the caller restores the snapshot, regrows and redoes, never truncates.
-  2. forces and integration, each pair computed once, in one of two ways that give bit-identical
-     results (the same operations in the same order):
-     - serial (small N, many steps per launch): rows in index order; row i adds each pair's
+  2. forces and integration, each pair computed once, in one of three ways that give
+     bit-identical results (the same operations in the same order):
+     - serial (one thread, many steps per launch): rows in index order; row i adds each pair's
        force on j to j's accumulator, so when i integrates every j < i has added its share;
        new positions go to *_new buffers (later rows still read time-t positions), then commit;
-     - parallel (large N, one launch per step): pass 1, every row's own sum and the force of
-       each of its pairs in the slot (c_f); pass 2, each particle gathers the slots that list it
-       (built at rebuilds, in increasing owner index) and moves in place. No atomics: the same
-       result whatever the thread schedule.
+     - two passes: pass 1, every row's own sum and the force of each of its pairs in the slot
+       (c_f); pass 2, each particle gathers the slots that list it (built at rebuilds, in
+       increasing owner index) and moves in place. No atomics: the same result whatever the
+       thread schedule. Run either by a team of CPU threads, each on its share of the particles,
+       many steps per launch, meeting at spin barriers between the passes (`run_team`), or as
+       one parallel launch per step (`run_parallel`: the GPU, and the team's fallback).
 """
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -30,6 +32,8 @@ import numpy as np
 import taichi as ti
 
 from . import laws
+
+LANE = 512  # Taichi's CPU range-for gives each thread at least this many iterations
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,7 @@ class Config:
     bond_shear_ratio: float = 0.0
     bond_rot_ratio: float = 0.0
     serial: bool = True  # run k steps per launch, all loops serial (small N)
+    team: int = 0  # not serial: CPU threads running k steps per launch together (0: one launch per step)
     uniform: tuple = ()  # (name, value) pairs of the pair constants when all particles are alike
 
     @property
@@ -77,7 +82,7 @@ STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", 
 # Fields that never travel to numpy: per-step scratch, and the cell grid (rebuilt from x).
 SCRATCH = ("x_new", "v_new", "omega_new", "phi_new", "cell_count", "cell_start", "particle_cell",
            "cell_particles", "pair_force", "pair_moment", "own_force", "own_moment", "c_f", "in_count", "in_i",
-           "in_k", "in_stale")
+           "in_k", "in_stale", "team")
 
 
 class Fields:
@@ -153,6 +158,8 @@ class Fields:
             add("in_i", ti.i32, (n, S))
             add("in_k", ti.i32, (n, S))
             add("in_stale", ti.i32, (1,))  # the state was written or restored: rebuild in_* next step
+            add("team", ti.i32, (1,))  # the team's barrier counter
+            add("team_failed", ti.i32, (1,))  # a thread of the team waited in vain at a barrier
         # bonds (only when a scene has clusters and bonds are on)
         if cfg.bonds:
             add("b_count", ti.i32, (n,))
@@ -400,27 +407,25 @@ def make_kernels(cfg: Config, f: Fields):
         return rel.dot(nrm) * dt, v_s * dt, rel_d.dot(nrm), v_sd
 
     @ti.func
-    def rebuild_grid():
-        """Counting sort of the particles into cells, when the `rebuild` flag is set (serial)."""
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            if f.rebuild[0] != 0:
-                for i in range(n):  # clear the counts of the cells used last time (O(n))
-                    f.cell_count[f.particle_cell[i]] = 0
-                for i in range(n):
-                    cx, cy = cell_of(f.x[i])
-                    c = cy * nx + cx
-                    f.particle_cell[i] = c
-                    f.cell_count[c] += 1
-                running = 0  # exclusive scan; cell_count becomes the fill pointer
-                for c in range(nx * ny):
-                    f.cell_start[c] = running
-                    running += f.cell_count[c]
-                    f.cell_count[c] = 0
-                for i in range(n):  # scatter: within a cell, particles stay in index order
-                    c = f.particle_cell[i]
-                    f.cell_particles[f.cell_start[c] + f.cell_count[c]] = i
-                    f.cell_count[c] += 1
+    def sort_into_cells():
+        """Counting sort of the particles into cells: count, exclusive scan, scatter (serial code:
+        deterministic, and at these sizes cheaper than a parallel dispatch, DESIGN.md)."""
+        for i in range(n):  # clear the counts of the cells used last time (O(n))
+            f.cell_count[f.particle_cell[i]] = 0
+        for i in range(n):
+            cx, cy = cell_of(f.x[i])
+            c = cy * nx + cx
+            f.particle_cell[i] = c
+            f.cell_count[c] += 1
+        running = 0  # exclusive scan; cell_count becomes the fill pointer
+        for c in range(nx * ny):
+            f.cell_start[c] = running
+            running += f.cell_count[c]
+            f.cell_count[c] = 0
+        for i in range(n):  # scatter: within a cell, particles stay in index order
+            c = f.particle_cell[i]
+            f.cell_particles[f.cell_start[c] + f.cell_count[c]] = i
+            f.cell_count[c] += 1
 
     @ti.func
     def rebuild_row(i):
@@ -657,6 +662,8 @@ def make_kernels(cfg: Config, f: Fields):
     @ti.func
     def serial_step(dt):
         """One step, rows in index order: when row i integrates, every j < i has added its share."""
+        if f.rebuild[0] != 0:
+            sort_into_cells()
         for i in range(n):
             if f.rebuild[0] != 0:
                 rebuild_row(i)
@@ -671,70 +678,140 @@ def make_kernels(cfg: Config, f: Fields):
             f.v[i] = f.v_new[i]
             f.omega[i] = f.omega_new[i]
             f.phi[i] = f.phi_new[i]
+        update_flags()
+
+    # The two passes of the parallel paths, per particle, and what runs between them (serial code).
+    @ti.func
+    def own_pass(i, dt):
+        """Pass 1: row i's list (at a rebuild), its own force and moment, each pair's force in c_f."""
+        if f.rebuild[0] != 0:
+            rebuild_row(i)
+        f.own_force[i], f.own_moment[i] = row_forces(i, dt)
 
     @ti.func
-    def build_incoming():
+    def list_incoming():
         """For each particle j, the slots (i, k), i < j, that list it, in increasing i: the order in
-        which the serial path adds the shares, so both paths give bit-identical results. Serial,
-        at rebuilds (and after the state was written or restored: `in_stale`)."""
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            if f.rebuild[0] != 0 or f.in_stale[0] != 0:
-                for j in range(n):
-                    f.in_count[j] = 0
-                for i in range(n):
-                    for k in range(f.nb_count[i]):
-                        j = f.nb_j[i, k]
-                        if j >= 0:
-                            c = f.in_count[j]
-                            if c < S:
-                                f.in_i[j, c] = i
-                                f.in_k[j, c] = k
-                            f.in_count[j] = c + 1
-                f.in_stale[0] = 0
+        which the serial path adds the shares, so all paths give bit-identical results. At rebuilds
+        (and after the state was written or restored: `in_stale`)."""
+        for j in range(n):
+            f.in_count[j] = 0
+        for i in range(n):
+            for k in range(f.nb_count[i]):
+                j = f.nb_j[i, k]
+                if j >= 0:
+                    c = f.in_count[j]
+                    if c < S:
+                        f.in_i[j, c] = i
+                        f.in_k[j, c] = k
+                    f.in_count[j] = c + 1
+        f.in_stale[0] = 0
 
     @ti.func
-    def flags():
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            f.list_builds[0] += f.rebuild[0]
-            f.rebuild[0] = f.moved_far[0]
-            f.moved_far[0] = 0
+    def gather_pass(i, dt):
+        """Pass 2: particle i adds the shares of the pairs that lower-index particles own, and moves."""
+        share = ti.Vector([0.0, 0.0], dt=real)
+        share_m = ti.cast(0.0, real)
+        if f.in_count[i] > S:
+            ti.atomic_max(f.overflow[0], f.in_count[i])
+        for c in range(ti.min(f.in_count[i], S)):
+            a, k = f.in_i[i, c], f.in_k[i, c]
+            share -= f.c_f[a, k]
+            if ti.static(cfg.friction):
+                share_m += -f.radius[i] * f.c_fs[a, k]
+        integrate(i, f.own_force[i] + share, f.own_moment[i] + share_m, dt)
+
+    @ti.func
+    def update_flags():
+        f.list_builds[0] += f.rebuild[0]
+        f.rebuild[0] = f.moved_far[0]
+        f.moved_far[0] = 0
 
     @ti.kernel
     def run_serial(steps: ti.i32, dt: real):
         ti.loop_config(serialize=True)
         for _ in range(steps):
-            rebuild_grid()
             serial_step(dt)
-            flags()
 
     @ti.kernel
     def run_parallel(dt: real):
-        """One step in two parallel passes: every row's own forces (each pair once), then each
-        particle gathers the shares of the pairs that lower-index particles own, and moves."""
-        rebuild_grid()
-        for i in range(n):
+        """One step as five tasks of one launch: the cell sort (serial), pass 1 (parallel), the
+        incoming lists (serial), pass 2 (parallel), the flags (serial)."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
             if f.rebuild[0] != 0:
-                rebuild_row(i)
-            f.own_force[i], f.own_moment[i] = row_forces(i, dt)
-        build_incoming()
+                sort_into_cells()
         for i in range(n):
-            share = ti.Vector([0.0, 0.0], dt=real)
-            share_m = ti.cast(0.0, real)
-            if f.in_count[i] > S:
-                ti.atomic_max(f.overflow[0], f.in_count[i])
-            for c in range(ti.min(f.in_count[i], S)):
-                a, k = f.in_i[i, c], f.in_k[i, c]
-                share -= f.c_f[a, k]
-                if ti.static(cfg.friction):
-                    share_m += -f.radius[i] * f.c_fs[a, k]
-            integrate(i, f.own_force[i] + share, f.own_moment[i] + share_m, dt)
-        flags()
+            own_pass(i, dt)
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            if f.rebuild[0] != 0 or f.in_stale[0] != 0:
+                list_incoming()
+        for i in range(n):
+            gather_pass(i, dt)
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            update_flags()
+
+    T = max(cfg.team, 1)
+
+    @ti.func
+    def barrier(b):
+        """Wait until all T threads of the team have reached barrier number b of this launch (the
+        counter only grows). A thread that has waited about a second gives up and sets `team_failed`,
+        and from then on no thread waits: the caller discards the chunk and redoes it on the
+        per-step path (a team whose threads never all run would otherwise spin forever)."""
+        ti.atomic_add(f.team[0], 1)
+        spins = 0
+        while ti.atomic_add(f.team[0], 0) < b * T and f.team_failed[0] == 0:
+            spins += 1
+            if spins > 1 << 27:
+                f.team_failed[0] = 1
+                break
+
+    @ti.kernel
+    def run_team(steps: ti.i32, dt: real):
+        """`steps` steps in one launch by a team of T CPU threads, each on its own share of the
+        particles, meeting at spin barriers between the passes (as MPI ranks and OpenMP threads
+        do): the threads are woken once per launch, not five times per step (a sleeping vCPU takes
+        about 2 ms to wake here, benchmarks/NOTES.md). The same passes as `run_parallel`, so the
+        same bit-identical results. Taichi gives a CPU thread at least 512 iterations of a range-for,
+        so the team is T lanes of 512 iterations, each running its thread's work once."""
+        f.team[0] = 0
+        ti.loop_config(block_dim=LANE)
+        for lane in range(T * LANE):
+            if lane % LANE == 0:
+                t = lane // LANE
+                lo = t * n // T
+                hi = (t + 1) * n // T
+                b = 0
+                for s in range(steps):
+                    if t == 0:
+                        if s > 0:
+                            update_flags()
+                        if f.rebuild[0] != 0:
+                            sort_into_cells()
+                    b += 1
+                    barrier(b)
+                    relist = f.rebuild[0] != 0 or f.in_stale[0] != 0  # read by all before thread 0 clears it
+                    for i in range(lo, hi):
+                        own_pass(i, dt)
+                    b += 1
+                    barrier(b)
+                    if relist:
+                        if t == 0:
+                            list_incoming()
+                        b += 1
+                        barrier(b)
+                    for i in range(lo, hi):
+                        gather_pass(i, dt)
+                    b += 1
+                    barrier(b)
+                if t == 0:
+                    update_flags()
 
     class K:
         pass
 
     k = K()
-    k.run_serial, k.run_parallel = run_serial, run_parallel
+    k.run_serial, k.run_parallel, k.run_team = run_serial, run_parallel, run_team
     return k

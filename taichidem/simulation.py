@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import warnings
 import time as _time
 from pathlib import Path
 
@@ -25,10 +27,12 @@ from .scene import Scene
 ARCHS = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan"}
 _runtime = {"key": None}
 
-# On the CPU, below this many particles one kernel launch runs many steps with serial loops;
-# above it each step is one parallel launch (both compute each pair once and give bit-identical
-# results; benchmarks/NOTES.md has the crossover measured). Other backends are always parallel.
-SERIAL_BELOW = 20000
+# Kernel paths (all compute each pair once and give bit-identical results, kernels.py): "serial"
+# (one thread, many steps per launch), "team" (the CPU's threads, many steps per launch, meeting
+# at barriers), "parallel" (one parallel launch per step: the GPU). On the CPU with two threads
+# or more, the team runs from this many particles (benchmarks/NOTES.md has the crossover measured).
+PATHS = ("serial", "team", "parallel")
+TEAM_FROM = 500
 CHUNK_STEPS = 500  # steps between overflow checks (and device-side snapshots to redo from)
 SKIN = 0.25  # Verlet-list skin, as a fraction of the smallest radius
 MAX_CELLS = 50_000_000  # 400 MB of cell arrays: a domain far larger than its particles' reach
@@ -70,11 +74,26 @@ def init_taichi(arch: str = "cpu", precision: str = "f32"):
     if _runtime["key"] == key:
         return
     fp = ti.f32 if precision == "f32" else ti.f64
+    threads = {}
+    if os.environ.get("TAICHIDEM_THREADS"):  # e.g. 1 when running several simulations side by side
+        threads = {"cpu_max_num_threads": _threads_from_env()}
     # fast_math off: IEEE arithmetic, so the serial and the parallel kernels (chosen by N) give
     # bit-identical results; it costs about 5 % (benchmarks/NOTES.md)
     ti.init(arch=getattr(ti, ARCHS[arch]), default_fp=fp, default_ip=ti.i32, log_level=ti.WARN,
-            random_seed=0, fast_math=False)
+            random_seed=0, fast_math=False, **threads)
     _runtime["key"] = key
+
+
+def _threads_from_env() -> int:
+    raw = os.environ["TAICHIDEM_THREADS"]
+    if not raw.isdigit() or int(raw) < 1:
+        raise ValueError(f"environment variable TAICHIDEM_THREADS={raw!r}: fix: a whole number of CPU threads >= 1")
+    return int(raw)
+
+
+def cpu_threads() -> int:
+    """The CPU threads Taichi runs a parallel loop on (TAICHIDEM_THREADS, else all cores)."""
+    return int(ti.lang.impl.current_cfg().cpu_max_num_threads)
 
 
 def _uniform_constants(b, contact) -> tuple:
@@ -112,14 +131,22 @@ def _to_half_lists(a: dict) -> dict:
 
 class Simulation:
     def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12,
-                 serial: bool | None = None):
-        """serial: run many steps per launch with serial loops (True), one parallel launch per
-        step (False), or choose by particle count (None: serial below SERIAL_BELOW, on the CPU)."""
+                 kernel_path: str | None = None):
+        """kernel_path: the kernel path, one of PATHS (kernels.py); None chooses: on the CPU "team" from
+        TEAM_FROM particles when Taichi has two threads or more, else "serial"; elsewhere "parallel".
+        All give bit-identical results."""
         self.scene = scene
         self.arch = resolve_arch(arch)  # the backend that runs ("gpu" resolved to cuda or vulkan)
         self.precision = precision or scene.simulation.precision
         init_taichi(self.arch, self.precision)
         self.bodies = b = builder.build(scene)
+        path = kernel_path
+        if path is None:
+            team = self.arch == "cpu" and cpu_threads() >= 2 and b.n >= TEAM_FROM
+            path = "team" if team else ("serial" if self.arch == "cpu" else "parallel")
+        if path not in PATHS or (path != "parallel" and self.arch != "cpu"):
+            raise ValueError(f"kernel_path {path!r}: fix: one of {PATHS} ('serial' and 'team' on the CPU only)")
+        self.path = path  # the kernel path that runs ("parallel" after a team that failed to meet)
         self.dt = builder.resolve_dt(scene, b, None)  # s; phases may change it
         self.time = 0.0  # s
         self.steps = 0
@@ -154,7 +181,7 @@ class Simulation:
             friction=fx.friction and c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator,
             bond_kn=builder.default_bond_stiffness(scene, b) if use_bonds else 0.0, bond_shear_ratio=bond_ratio,
             bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0,
-            serial=(n < SERIAL_BELOW and self.arch == "cpu") if serial is None else serial,
+            serial=path == "serial", team=cpu_threads() if path == "team" else 0,
             uniform=_uniform_constants(b, c))
         self._allocate(self.config)
         self._upload_bodies()
@@ -194,7 +221,14 @@ class Simulation:
             k = min(CHUNK_STEPS, n - done)
             self.fields.backup()
             self._launch(k, dt)
-            flags = self.fields.read(["overflow", "bad"])
+            flags = self.fields.read(["overflow", "bad"] + (["team_failed"] if self.config.team else []))
+            if int(flags.get("team_failed", [0])[0]):  # the team's threads did not all run: redo per step
+                self.fields.restore()
+                self.fields.write({"team_failed": np.zeros(1)})
+                self.path = "parallel"
+                warnings.warn(f"{self.scene.name}: the CPU threads of the team kernel did not all start "
+                              f"(another program busy on the cores?); continuing with one launch per step")
+                continue
             need = int(flags["overflow"][0])
             if need > self.config.slots:
                 self.fields.restore()
@@ -249,8 +283,10 @@ class Simulation:
         return InstabilityError(msg, self.steps + 1, self.time + dt, i, cause)
 
     def _launch(self, k: int, dt: float):
-        if self.config.serial:
+        if self.path == "serial":
             self.kernels.run_serial(k, dt)
+        elif self.path == "team":
+            self.kernels.run_team(k, dt)
         else:
             for _ in range(k):
                 self.kernels.run_parallel(dt)
@@ -350,12 +386,12 @@ class Simulation:
         tmp.replace(path)  # atomic: a crash never leaves a half-written checkpoint
 
     @classmethod
-    def load(cls, path, arch: str = "cpu", serial: bool | None = None) -> "Simulation":
+    def load(cls, path, arch: str = "cpu", kernel_path: str | None = None) -> "Simulation":
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
         scene = Scene.from_dict(meta["scene"], name=meta["scene_name"], source=meta["source"])
-        sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"], serial=serial)
+        sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"], kernel_path=kernel_path)
         if not meta.get("half_lists", False):  # written by 0.1's parallel path (full lists)
             arrays = _to_half_lists(arrays)
         sim.fields.write(arrays)

@@ -204,36 +204,76 @@ def test_checkpoint_continues_bit_identically(tmp_path):
     assert b.steps == a.steps
 
 
-def test_same_scene_same_result_on_each_kernel_path():
-    """Each path is deterministic, and the two give bit-identical results: both compute each pair
-    once and add the shares in the same order (serial: as the rows go; parallel: gathered)."""
-    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
+@pytest.mark.parametrize("kind", ["spheres", "clusters"])
+def test_same_scene_same_result_on_each_kernel_path(kind):
+    """Each path is deterministic, and the three give bit-identical results: all compute each pair
+    once and add the shares in the same order (serial: as the rows go; team and parallel:
+    gathered). The pour rebuilds its lists many times, so the rebuild is covered too."""
+    sc = pour_scene(kind=kind, count=40 if kind == "spheres" else 14,
+                    simulation={"dt": "auto", "precision": "f64", "seed": 3})
     runs = {}
-    for serial in (True, True, False, False):
-        sim = td.Simulation(sc, serial=serial)
+    for path in ("serial", "team", "parallel", "serial", "team", "parallel"):
+        sim = td.Simulation(sc, kernel_path=path)
         sim.step(4000)
+        assert int(sim.fields.read(["list_builds"])["list_builds"][0]) > 5
         x = sim.state()["x"]
-        if serial in runs:
-            assert np.array_equal(runs[serial], x)
-        runs[serial] = x
-    assert np.array_equal(runs[True], runs[False])
+        if path in runs:
+            assert np.array_equal(runs[path], x)
+        runs[path] = x
+    assert np.array_equal(runs["serial"], runs["team"])
+    assert np.array_equal(runs["serial"], runs["parallel"])
+
+
+def test_kernel_path_by_particle_count():
+    from taichidem.simulation import TEAM_FROM, cpu_threads
+
+    small = td.Simulation(pour_scene(count=40))
+    assert small.path == "serial"
+    wide = [{"kind": "spheres", "count": TEAM_FROM, "radius": R, "material": "soil",
+             "region": [[0, 0], [0.2, 0.2]], "spacing": 1.0}]
+    big = td.Simulation(pour_scene(count=TEAM_FROM, generators=wide, domain={"min": [-0.01, -0.01], "max": [0.21, 0.22]},
+                                   walls=[FLOOR], phases=[]))
+    assert big.path == ("team" if cpu_threads() >= 2 else "serial")
+    with pytest.raises(ValueError, match="kernel_path 'threads'"):
+        td.Simulation(pour_scene(count=40), kernel_path="threads")
+
+
+def test_team_whose_threads_never_meet_falls_back_to_one_launch_per_step():
+    """A team kernel built for more threads than Taichi runs at once (64 here) waits in vain at its
+    first barrier, gives up, and the chunk is redone on the per-step path: a warning, and the
+    serial path's result."""
+    import dataclasses
+
+    from taichidem.kernels import make_kernels
+
+    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
+    ref = td.Simulation(sc, kernel_path="serial")
+    ref.step(600)
+    sim = td.Simulation(sc, kernel_path="team")
+    sim.kernels = make_kernels(dataclasses.replace(sim.config, team=64), sim.fields)
+    with pytest.warns(UserWarning, match="did not all start"):
+        sim.step(600)
+    assert sim.path == "parallel"
+    assert np.array_equal(ref.state()["x"], sim.state()["x"])
 
 
 def test_checkpoint_moves_between_kernel_paths(tmp_path):
-    """A checkpoint of the serial path continues on the parallel one and back, bit-identically."""
+    """A checkpoint of the serial path continues on the team and parallel paths and back, bit-identically."""
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
-    a = td.Simulation(sc, serial=True)
+    a = td.Simulation(sc, kernel_path="serial")
     a.step(3000)
     a.save(tmp_path / "a.npz")
-    b = td.Simulation.load(tmp_path / "a.npz", serial=False)
+    b = td.Simulation.load(tmp_path / "a.npz", kernel_path="team")
     c0, c1 = a.contacts(), b.contacts()
     assert sorted(zip(c0["i"], c0["j"])) == sorted(zip(c1["i"], c1["j"]))
     b.save(tmp_path / "b.npz")
-    c = td.Simulation.load(tmp_path / "b.npz", serial=True)
-    for sim in (a, b, c):
+    c = td.Simulation.load(tmp_path / "b.npz", kernel_path="parallel")
+    c.save(tmp_path / "c.npz")
+    d = td.Simulation.load(tmp_path / "c.npz", kernel_path="serial")
+    for sim in (a, b, c, d):
         sim.step(2000)
-    assert np.array_equal(a.state()["x"], b.state()["x"])
-    assert np.array_equal(a.state()["x"], c.state()["x"])
+    for sim in (b, c, d):
+        assert np.array_equal(a.state()["x"], sim.state()["x"])
 
 
 def test_checkpoint_with_full_lists_loads_as_half_lists(tmp_path):
@@ -270,13 +310,15 @@ def test_checkpoint_with_full_lists_loads_as_half_lists(tmp_path):
     assert np.array_equal(a.state()["x"], b.state()["x"])
 
 
-def test_overflowing_neighbour_slots_regrow_and_redo():
+@pytest.mark.parametrize("path", ["serial", "team", "parallel"])
+def test_overflowing_neighbour_slots_regrow_and_redo(path):
     """Start with 2 slots per particle: the first chunk overflows, is redone with more room, and
-    gives exactly what a run with room from the start gives."""
+    gives exactly what a run with room from the start gives, on each kernel path."""
     sc = pour_scene(count=40)
-    small = td.Simulation(sc, slots=2)
+    small = td.Simulation(sc, slots=2, kernel_path=path)
     small.step(3000)
-    big = td.Simulation(sc, slots=16)
+    assert small.path == path
+    big = td.Simulation(sc, slots=16, kernel_path="serial")
     big.step(3000)
     assert small.regrows >= 1 and small.config.slots > 2
     assert np.array_equal(small.state()["x"], big.state()["x"])
