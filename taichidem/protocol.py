@@ -86,6 +86,7 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
         "clusters": int(len(np.unique(s["cluster"][s["cluster"] >= 0]))),
         "bonds": int(c["bonded"].sum()), "steps": sim.steps, "simulated_time_s": sim.time,
         "dt_s": sim.dt, "precision": sim.precision, "arch": sim.arch, "integrator": sim.config.integrator,
+        "kernel_path": sim.path,
         "normal_model": sim.config.normal, "damping": sim.config.damping,
         "final_height_m": float((x[:, 1] + R).max()),
         "contacts": int(pp.sum()), "wall_contacts": int((c["j"] < 0).sum()),

@@ -39,7 +39,7 @@ MAX_CELLS = 50_000_000  # 400 MB of cell arrays: a domain far larger than its pa
 
 
 class ArchError(RuntimeError):
-    """The asked-for backend is not available on this machine."""
+    """The asked-for backend (or CPU thread count) is not available on this machine."""
 
 
 class InstabilityError(FloatingPointError):
@@ -68,27 +68,23 @@ def resolve_arch(arch: str) -> str:
 
 
 def init_taichi(arch: str = "cpu", precision: str = "f32"):
-    """(Re)initialise Taichi for an arch and precision, only when they change."""
+    """(Re)initialise Taichi for an arch, a precision and a CPU thread count (TAICHIDEM_THREADS,
+    e.g. 1 when running several simulations side by side; else all cores), only when they change."""
     arch = resolve_arch(arch)
-    key = (arch, precision)
+    raw = os.environ.get("TAICHIDEM_THREADS", "")
+    if raw and (not raw.isdigit() or int(raw) < 1):
+        raise ArchError(f"environment variable TAICHIDEM_THREADS={raw!r} is not a thread count; "
+                        f"fix: set it to a whole number >= 1, or unset it to use every core")
+    threads = {"cpu_max_num_threads": int(raw)} if raw else {}
+    key = (arch, precision, raw)
     if _runtime["key"] == key:
         return
     fp = ti.f32 if precision == "f32" else ti.f64
-    threads = {}
-    if os.environ.get("TAICHIDEM_THREADS"):  # e.g. 1 when running several simulations side by side
-        threads = {"cpu_max_num_threads": _threads_from_env()}
-    # fast_math off: IEEE arithmetic, so the serial and the parallel kernels (chosen by N) give
-    # bit-identical results; it costs about 5 % (benchmarks/NOTES.md)
+    # fast_math off: IEEE arithmetic, so the kernel paths (chosen by N) give bit-identical
+    # results; it costs about 5 % (benchmarks/NOTES.md)
     ti.init(arch=getattr(ti, ARCHS[arch]), default_fp=fp, default_ip=ti.i32, log_level=ti.WARN,
             random_seed=0, fast_math=False, **threads)
     _runtime["key"] = key
-
-
-def _threads_from_env() -> int:
-    raw = os.environ["TAICHIDEM_THREADS"]
-    if not raw.isdigit() or int(raw) < 1:
-        raise ValueError(f"environment variable TAICHIDEM_THREADS={raw!r}: fix: a whole number of CPU threads >= 1")
-    return int(raw)
 
 
 def cpu_threads() -> int:

@@ -224,7 +224,7 @@ def test_same_scene_same_result_on_each_kernel_path(kind):
     assert np.array_equal(runs["serial"], runs["parallel"])
 
 
-def test_kernel_path_by_particle_count():
+def test_kernel_path_by_particle_count(monkeypatch):
     from taichidem.simulation import TEAM_FROM, cpu_threads
 
     small = td.Simulation(pour_scene(count=40))
@@ -234,6 +234,10 @@ def test_kernel_path_by_particle_count():
     big = td.Simulation(pour_scene(count=TEAM_FROM, generators=wide, domain={"min": [-0.01, -0.01], "max": [0.21, 0.22]},
                                    walls=[FLOOR], phases=[]))
     assert big.path == ("team" if cpu_threads() >= 2 else "serial")
+    monkeypatch.setenv("TAICHIDEM_THREADS", "1")  # one thread: no team
+    one = td.Simulation(big.scene)
+    assert cpu_threads() == 1 and one.path == "serial"
+    monkeypatch.delenv("TAICHIDEM_THREADS")
     with pytest.raises(ValueError, match="kernel_path 'threads'"):
         td.Simulation(pour_scene(count=40), kernel_path="threads")
 

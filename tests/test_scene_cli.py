@@ -97,6 +97,20 @@ def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, capsys, anchor, old
     assert sorted(p.name for p in out_dir.iterdir()) == ["summary.json"]
 
 
+@pytest.mark.parametrize("value", ["0", "two", "-1"])
+def test_bad_thread_count_gives_one_line_error_and_exit_2(tmp_path, capsys, monkeypatch, value):
+    monkeypatch.setenv("TAICHIDEM_THREADS", value)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    (out_dir / "summary.json").write_text("{\"kept\": true}")
+    code = main(["run", str(write(tmp_path, GOOD)), "--out", str(out_dir), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    assert "TAICHIDEM_THREADS" in err and repr(value) in err and "fix:" in err
+    assert sorted(p.name for p in out_dir.iterdir()) == ["summary.json"]
+
+
 def test_dt_above_the_estimate_runs_with_force(tmp_path, capsys):
     path = write(tmp_path, GOOD.replace("dt = 1e-5", "dt = 3e-4").replace("duration = 0.002", "duration = 0.0006"))
     assert main(["check", str(path)]) == 2
