@@ -19,9 +19,9 @@ One step:
        force on j to j's accumulator, so when i integrates every j < i has added its share;
        new positions go to *_new buffers (later rows still read time-t positions), then commit;
      - two passes: pass 1, every row's own sum and the force of each of its pairs in the slot
-       (c_f); pass 2, each particle gathers the slots that list it (built at rebuilds, in
-       increasing owner index) and moves in place. No atomics: the same result whatever the
-       thread schedule. Run either by a team of CPU threads, each on its share of the particles,
+       (c_f); pass 2, each particle gathers the slots that list it (its incoming list, built at
+       rebuilds: each owner posts its slots, then each list is sorted by owner index) and moves
+       in place. No float atomics: the same result whatever the thread schedule. Run either by a team of CPU threads, each on its share of the particles,
        many steps per launch, meeting at spin barriers between the passes (`run_team`), or as
        one parallel launch per step (`run_parallel`: the GPU, and the team's fallback).
 """
@@ -33,7 +33,11 @@ import taichi as ti
 
 from . import laws
 
-LANE = 512  # Taichi's CPU range-for gives each thread at least this many iterations
+# Taichi 1.7's CPU range-for gives each thread at least 512 iterations (measured, benchmarks/NOTES.md:
+# a 2-item loop ran on one thread), so the team path gives each of its threads a "lane" of 512.
+LANE = 512
+# A team thread gives up waiting at a barrier after this many polls (about 1-3 s here).
+BARRIER_SPINS = 1 << 27
 
 
 @dataclass(frozen=True)
@@ -61,8 +65,8 @@ class Config:
     bond_kn: float = 0.0  # N/m
     bond_shear_ratio: float = 0.0
     bond_rot_ratio: float = 0.0
-    serial: bool = True  # run k steps per launch, all loops serial (small N)
-    team: int = 0  # not serial: CPU threads running k steps per launch together (0: one launch per step)
+    serial: bool = True  # the serial path (one thread); else the two-pass fields (team or parallel path)
+    team: int = 0  # the two-pass fields: CPU threads of the team path (0: the parallel path, one launch per step)
     uniform: tuple = ()  # (name, value) pairs of the pair constants when all particles are alike
 
     @property
@@ -81,8 +85,8 @@ STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", 
 
 # Fields that never travel to numpy: per-step scratch, and the cell grid (rebuilt from x).
 SCRATCH = ("x_new", "v_new", "omega_new", "phi_new", "cell_count", "cell_start", "particle_cell",
-           "cell_particles", "pair_force", "pair_moment", "own_force", "own_moment", "c_f", "in_count", "in_i",
-           "in_k", "in_stale", "team")
+           "cell_particles", "pair_force", "pair_moment", "own_force", "own_moment", "c_f", "in_count", "in_owner",
+           "in_slot", "in_stale", "barrier_arrivals")
 
 
 class Fields:
@@ -155,10 +159,10 @@ class Fields:
         if not cfg.serial:  # the force of each listed pair on its owner, and who owns i's other pairs
             add("c_f", real, (n, S), vec=True)
             add("in_count", ti.i32, (n,))
-            add("in_i", ti.i32, (n, S))
-            add("in_k", ti.i32, (n, S))
-            add("in_stale", ti.i32, (1,))  # the state was written or restored: rebuild in_* next step
-            add("team", ti.i32, (1,))  # the team's barrier counter
+            add("in_owner", ti.i32, (n, S))
+            add("in_slot", ti.i32, (n, S))
+            add("in_stale", ti.i32, (1,))  # the state was written or restored: rebuild in_*, clear c_f
+            add("barrier_arrivals", ti.i32, (1,))  # the team's barrier counter (shape (1,): see `barrier`)
             add("team_failed", ti.i32, (1,))  # a thread of the team waited in vain at a barrier
         # bonds (only when a scene has clusters and bonds are on)
         if cfg.bonds:
@@ -682,39 +686,63 @@ def make_kernels(cfg: Config, f: Fields):
 
     # The two passes of the parallel paths, per particle, and what runs between them (serial code).
     @ti.func
-    def own_pass(i, dt):
-        """Pass 1: row i's list (at a rebuild), its own force and moment, each pair's force in c_f."""
-        if f.rebuild[0] != 0:
-            rebuild_row(i)
-        f.own_force[i], f.own_moment[i] = row_forces(i, dt)
+    def relisting():
+        """The incoming lists must be rebuilt this step: a rebuild, or the state was written or restored."""
+        return f.rebuild[0] != 0 or f.in_stale[0] != 0
 
     @ti.func
-    def list_incoming():
-        """For each particle j, the slots (i, k), i < j, that list it, in increasing i: the order in
-        which the serial path adds the shares, so all paths give bit-identical results. At rebuilds
-        (and after the state was written or restored: `in_stale`)."""
-        for j in range(n):
-            f.in_count[j] = 0
-        for i in range(n):
-            for k in range(f.nb_count[i]):
-                j = f.nb_j[i, k]
-                if j >= 0:
-                    c = f.in_count[j]
-                    if c < S:
-                        f.in_i[j, c] = i
-                        f.in_k[j, c] = k
-                    f.in_count[j] = c + 1
-        f.in_stale[0] = 0
+    def own_pass(i, dt):
+        """Pass 1: row i's list (at a rebuild), its own force and moment, each pair's force in c_f;
+        when relisting, i's incoming list is emptied for `post_incoming` to refill."""
+        if f.rebuild[0] != 0:
+            rebuild_row(i)
+        elif f.in_stale[0] != 0:  # restored or written: c_f (scratch) may hold a discarded step's forces
+            for k in range(S):
+                f.c_f[i, k] = ti.Vector([0.0, 0.0], dt=real)
+        f.own_force[i], f.own_moment[i] = row_forces(i, dt)
+        if relisting():
+            f.in_count[i] = 0
+
+    @ti.func
+    def post_incoming(i):
+        """Row i posts each of its pairs (i, k) to the partner's incoming list. The slot comes from
+        an atomic counter, so the arrival order depends on the threads; `sort_incoming` restores
+        a fixed one."""
+        for k in range(f.nb_count[i]):
+            j = f.nb_j[i, k]
+            if j >= 0:
+                c = ti.atomic_add(f.in_count[j], 1)
+                if c < S:
+                    f.in_owner[j, c] = i
+                    f.in_slot[j, c] = k
+
+    @ti.func
+    def sort_incoming(j):
+        """j's incoming slots in increasing owner index (insertion sort; an owner lists j once):
+        the order in which the serial path adds the shares, so all paths give bit-identical results."""
+        for a in range(1, ti.min(f.in_count[j], S)):
+            owner, slot = f.in_owner[j, a], f.in_slot[j, a]
+            b = a
+            while b > 0:
+                if f.in_owner[j, b - 1] < owner:
+                    break
+                f.in_owner[j, b] = f.in_owner[j, b - 1]
+                f.in_slot[j, b] = f.in_slot[j, b - 1]
+                b -= 1
+            f.in_owner[j, b] = owner
+            f.in_slot[j, b] = slot
 
     @ti.func
     def gather_pass(i, dt):
         """Pass 2: particle i adds the shares of the pairs that lower-index particles own, and moves."""
+        if relisting():
+            sort_incoming(i)
         share = ti.Vector([0.0, 0.0], dt=real)
         share_m = ti.cast(0.0, real)
         if f.in_count[i] > S:
             ti.atomic_max(f.overflow[0], f.in_count[i])
         for c in range(ti.min(f.in_count[i], S)):
-            a, k = f.in_i[i, c], f.in_k[i, c]
+            a, k = f.in_owner[i, c], f.in_slot[i, c]
             share -= f.c_f[a, k]
             if ti.static(cfg.friction):
                 share_m += -f.radius[i] * f.c_fs[a, k]
@@ -725,6 +753,8 @@ def make_kernels(cfg: Config, f: Fields):
         f.list_builds[0] += f.rebuild[0]
         f.rebuild[0] = f.moved_far[0]
         f.moved_far[0] = 0
+        if ti.static(not serial):
+            f.in_stale[0] = 0
 
     @ti.kernel
     def run_serial(steps: ti.i32, dt: real):
@@ -734,18 +764,17 @@ def make_kernels(cfg: Config, f: Fields):
 
     @ti.kernel
     def run_parallel(dt: real):
-        """One step as five tasks of one launch: the cell sort (serial), pass 1 (parallel), the
-        incoming lists (serial), pass 2 (parallel), the flags (serial)."""
+        """One step as five tasks of one launch: the cell sort (serial, at a rebuild), pass 1, the
+        incoming lists posted (at a rebuild), pass 2 (all three parallel), the flags (serial)."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             if f.rebuild[0] != 0:
                 sort_into_cells()
         for i in range(n):
             own_pass(i, dt)
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            if f.rebuild[0] != 0 or f.in_stale[0] != 0:
-                list_incoming()
+        for i in range(n):
+            if relisting():
+                post_incoming(i)
         for i in range(n):
             gather_pass(i, dt)
         ti.loop_config(serialize=True)
@@ -757,14 +786,16 @@ def make_kernels(cfg: Config, f: Fields):
     @ti.func
     def barrier(b):
         """Wait until all T threads of the team have reached barrier number b of this launch (the
-        counter only grows). A thread that has waited about a second gives up and sets `team_failed`,
-        and from then on no thread waits: the caller discards the chunk and redoes it on the
-        per-step path (a team whose threads never all run would otherwise spin forever)."""
-        ti.atomic_add(f.team[0], 1)
+        counter only grows). A thread that has waited BARRIER_SPINS polls gives up and sets
+        `team_failed`, and from then on no thread waits: the caller discards the chunk and redoes
+        it on the per-step path (a team whose threads never all run would otherwise spin forever).
+        The counter is read by an atomic (never cached or hoisted by Taichi or LLVM); keep it a
+        field of shape (1,) polled in a non-serial loop, which Taichi does not turn thread-local."""
+        ti.atomic_add(f.barrier_arrivals[0], 1)
         spins = 0
-        while ti.atomic_add(f.team[0], 0) < b * T and f.team_failed[0] == 0:
+        while ti.atomic_add(f.barrier_arrivals[0], 0) < b * T and f.team_failed[0] == 0:
             spins += 1
-            if spins > 1 << 27:
+            if spins > BARRIER_SPINS:
                 f.team_failed[0] = 1
                 break
 
@@ -776,7 +807,7 @@ def make_kernels(cfg: Config, f: Fields):
         about 2 ms to wake here, benchmarks/NOTES.md). The same passes as `run_parallel`, so the
         same bit-identical results. Taichi gives a CPU thread at least 512 iterations of a range-for,
         so the team is T lanes of 512 iterations, each running its thread's work once."""
-        f.team[0] = 0
+        f.barrier_arrivals[0] = 0
         ti.loop_config(block_dim=LANE)
         for lane in range(T * LANE):
             if lane % LANE == 0:
@@ -792,21 +823,21 @@ def make_kernels(cfg: Config, f: Fields):
                             sort_into_cells()
                     b += 1
                     barrier(b)
-                    relist = f.rebuild[0] != 0 or f.in_stale[0] != 0  # read by all before thread 0 clears it
+                    relist = relisting()
                     for i in range(lo, hi):
                         own_pass(i, dt)
                     b += 1
                     barrier(b)
                     if relist:
-                        if t == 0:
-                            list_incoming()
+                        for i in range(lo, hi):
+                            post_incoming(i)
                         b += 1
                         barrier(b)
                     for i in range(lo, hi):
                         gather_pass(i, dt)
                     b += 1
                     barrier(b)
-                if t == 0:
+                if t == 0 and steps > 0:
                     update_flags()
 
     class K:

@@ -25,7 +25,7 @@ from .laws import restitution_beta
 from .scene import Scene
 
 ARCHS = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan"}
-_runtime = {"key": None}
+_runtime = {"key": None, "threads": 1}
 
 # Kernel paths (all compute each pair once and give bit-identical results, kernels.py): "serial"
 # (one thread, many steps per launch), "team" (the CPU's threads, many steps per launch, meeting
@@ -75,21 +75,24 @@ def init_taichi(arch: str = "cpu", precision: str = "f32"):
     if raw and (not raw.isdigit() or int(raw) < 1):
         raise ArchError(f"environment variable TAICHIDEM_THREADS={raw!r} is not a thread count; "
                         f"fix: set it to a whole number >= 1, or unset it to use every core")
-    threads = {"cpu_max_num_threads": int(raw)} if raw else {}
-    key = (arch, precision, raw)
+    # every CPU this process may run on (Taichi's default counts the machine's, affinity ignored)
+    threads = int(raw) if raw else len(os.sched_getaffinity(0))
+    key = (arch, precision, threads)
     if _runtime["key"] == key:
         return
     fp = ti.f32 if precision == "f32" else ti.f64
     # fast_math off: IEEE arithmetic, so the kernel paths (chosen by N) give bit-identical
     # results; it costs about 5 % (benchmarks/NOTES.md)
     ti.init(arch=getattr(ti, ARCHS[arch]), default_fp=fp, default_ip=ti.i32, log_level=ti.WARN,
-            random_seed=0, fast_math=False, **threads)
+            random_seed=0, fast_math=False, cpu_max_num_threads=threads)
     _runtime["key"] = key
+    _runtime["threads"] = threads
 
 
 def cpu_threads() -> int:
-    """The CPU threads Taichi runs a parallel loop on (TAICHIDEM_THREADS, else all cores)."""
-    return int(ti.lang.impl.current_cfg().cpu_max_num_threads)
+    """The CPU threads Taichi runs a parallel loop on (TAICHIDEM_THREADS, else every CPU this
+    process may use)."""
+    return _runtime["threads"]
 
 
 def _uniform_constants(b, contact) -> tuple:
@@ -219,8 +222,9 @@ class Simulation:
             self._launch(k, dt)
             flags = self.fields.read(["overflow", "bad"] + (["team_failed"] if self.config.team else []))
             if int(flags.get("team_failed", [0])[0]):  # the team's threads did not all run: redo per step
-                self.fields.restore()
-                self.fields.write({"team_failed": np.zeros(1)})
+                self.fields.restore()  # (the discarded chunk's flags are garbage too: reset them)
+                self.fields.write({"team_failed": np.zeros(1), "bad": np.full(1, self.config.n),
+                                   "overflow": np.zeros(1)})
                 self.path = "parallel"
                 warnings.warn(f"{self.scene.name}: the CPU threads of the team kernel did not all start "
                               f"(another program busy on the cores?); continuing with one launch per step")

@@ -243,18 +243,22 @@ def test_kernel_path_by_particle_count(monkeypatch):
 
 
 def test_team_whose_threads_never_meet_falls_back_to_one_launch_per_step():
-    """A team kernel built for more threads than Taichi runs at once (64 here) waits in vain at its
-    first barrier, gives up, and the chunk is redone on the per-step path: a warning, and the
-    serial path's result."""
+    """A team kernel built for one thread more than Taichi runs waits in vain at its first barrier,
+    gives up, and the chunk is redone on the per-step path: a warning, and the serial path's
+    result. The failure comes mid-run, with contacts, so the discarded chunk's scratch (each
+    pair's force, the flags) must not leak into the redo."""
     import dataclasses
 
     from taichidem.kernels import make_kernels
+    from taichidem.simulation import cpu_threads
 
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
     ref = td.Simulation(sc, kernel_path="serial")
-    ref.step(600)
+    ref.step(3600)
     sim = td.Simulation(sc, kernel_path="team")
-    sim.kernels = make_kernels(dataclasses.replace(sim.config, team=64), sim.fields)
+    sim.step(3000)
+    assert len(sim.contacts()["i"]) > 20  # the pile has formed
+    sim.kernels = make_kernels(dataclasses.replace(sim.config, team=cpu_threads() + 1), sim.fields)
     with pytest.warns(UserWarning, match="did not all start"):
         sim.step(600)
     assert sim.path == "parallel"

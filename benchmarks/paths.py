@@ -1,0 +1,104 @@
+"""The kernel paths side by side from the same states, in interleaved rounds.
+
+    python benchmarks/paths.py [--n 16000] [--steps 2000] [--rounds 2] [--out outputs/paths]
+
+Two states of an N-sphere column, saved once as checkpoints in --out: "hertz", the scene of
+`vs_lammps.py` settled for 10 000 steps, and "paper", the column of `speed.py` (the paper's law)
+settled until at rest; both with the side walls just removed, so what is timed is the start of
+a collapse. Each variant loads a checkpoint in its own process, runs 200 steps (compile), then
+times --steps steps: particle-steps per second and neighbour-list rebuilds per step. Variants:
+serial, team with 1 thread (TAICHIDEM_THREADS=1: the two-pass overhead), team with every CPU,
+parallel (one launch per step). All give bit-identical results (tests/test_dynamics.py).
+"""
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+VARIANTS = (("serial", "serial", None), ("team, 1 thread", "team", "1"), ("team", "team", None),
+            ("parallel", "parallel", None))
+
+
+def make_states(n: int, out: Path) -> dict:
+    import taichidem as td
+    from taichidem import builder
+    from speed import column_scene
+    from vs_lammps import bench_scene
+
+    paths = {"hertz": out / f"hertz_{n}.npz", "paper": out / f"paper_{n}.npz"}
+    if not paths["hertz"].exists():
+        sim = td.Simulation(bench_scene(n, "f32"))
+        sim.step(10000)
+        sim.remove_walls(["left", "right"])
+        sim.save(paths["hertz"])
+    if not paths["paper"].exists():
+        scene = td.Scene.from_dict(column_scene(n, "f32"))
+        sim = td.Simulation(scene)
+        dt_fill = builder.resolve_dt(scene, sim.bodies, "auto")
+        for _ in range(40):  # settle: at most 40 000 steps of dt_fill
+            sim.step(1000, dt=dt_fill)
+            if np.linalg.norm(sim.state()["v"], axis=1).max() < 0.02:
+                break
+        sim.remove_walls(["left", "right"])
+        sim.dt = 2e-6  # the paper's
+        sim.save(paths["paper"])
+    return paths
+
+
+def child(checkpoint: str, kernel_path: str, steps: int):
+    import taichidem as td
+
+    sim = td.Simulation.load(checkpoint, kernel_path=kernel_path)
+    sim.step(200)
+    builds = lambda: int(sim.fields.read(["list_builds"])["list_builds"][0])  # noqa: E731
+    b0, t = builds(), time.perf_counter()
+    sim.step(steps)
+    rate = sim.config.n * steps / (time.perf_counter() - t)
+    print(f"RESULT {rate:.6e} {(builds() - b0) / steps:.4f}")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=16000)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--out", default="outputs/paths")
+    ap.add_argument("--child", nargs=3, metavar=("CHECKPOINT", "PATH", "STEPS"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        return child(args.child[0], args.child[1], int(args.child[2]))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    states = make_states(args.n, out)
+    print(f"N = {args.n}, {args.steps} steps from each state, {args.rounds} interleaved rounds, ps/s "
+          f"({os.cpu_count()} CPUs)")
+    rows = {}
+    for r in range(args.rounds):
+        for state, ck in states.items():
+            for name, kernel_path, threads in VARIANTS:
+                env = dict(os.environ)
+                env.pop("TAICHIDEM_THREADS", None)
+                if threads:
+                    env["TAICHIDEM_THREADS"] = threads
+                p = subprocess.run([sys.executable, __file__, "--child", str(ck), kernel_path, str(args.steps)],
+                                   env=env, capture_output=True, text=True, check=True)
+                rate, builds = map(float, p.stdout.split("RESULT")[1].split())
+                rows.setdefault((state, name), []).append(rate)
+                print(f"  round {r + 1} {state:>5} {name:>15}: {rate:.3e} ps/s, {builds:.3f} rebuilds per step",
+                      flush=True)
+    print(f"{'state':>6} {'path':>15} {'median ps/s':>12} {'/ serial':>9}")
+    for state in states:
+        base = np.median(rows[(state, "serial")])
+        for name, _, _ in VARIANTS:
+            m = np.median(rows[(state, name)])
+            print(f"{state:>6} {name:>15} {m:>12.3e} {m / base:>8.2f}x")
+
+
+if __name__ == "__main__":
+    main()
