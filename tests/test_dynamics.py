@@ -265,6 +265,26 @@ def test_team_whose_threads_never_meet_falls_back_to_one_launch_per_step():
     assert np.array_equal(ref.state()["x"], sim.state()["x"])
 
 
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_parallel_path_on_vulkan_matches_the_cpu(vulkan, precision):
+    """The GPU path (one launch per step, atomics in the incoming lists) on Taichi's Vulkan
+    backend, lavapipe here (Vulkan on the CPU: no GPU is lent to these machines), gives the CPU's
+    result: bit-identical in f64, within 1e-9 m in f32 (the backends' f32 arithmetic differs in
+    the last bits: 4e-11 m after 3 000 steps, measured)."""
+    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": precision, "seed": 3})
+    runs = {}
+    for arch in ("cpu", "vulkan", "cpu"):  # back to the CPU: the tests after this one run there
+        sim = td.Simulation(sc, arch=arch)
+        sim.step(3000)
+        runs.setdefault(arch, sim.state()["x"])
+        if arch == "vulkan":
+            assert sim.path == "parallel"
+    if precision == "f64":
+        assert np.array_equal(runs["cpu"], runs["vulkan"])
+    else:
+        assert np.abs(runs["cpu"] - runs["vulkan"]).max() < 1e-9
+
+
 def test_checkpoint_moves_between_kernel_paths(tmp_path):
     """A checkpoint of the serial path continues on the team and parallel paths and back, bit-identically."""
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
