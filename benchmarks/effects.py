@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import taichidem as td  # noqa: E402
 from taichidem import builder  # noqa: E402
-from speed import PAPER, column_scene  # noqa: E402
+from speed import box_scene, column_scene  # noqa: E402
 
 
 def cluster_scene(count: int) -> dict:
@@ -36,17 +36,9 @@ def cluster_scene(count: int) -> dict:
     pitch = 2 * 3.6 * R * 1.05  # (a bit more than) the bounding circle of the largest shape, spacing 1.05
     cols = max(4, int(math.sqrt(count)))
     width, height = cols * pitch * 1.001, math.ceil(count / cols) * pitch * 1.001
-    return {
-        "name": "effects_clusters", "simulation": {"dt": "auto", "seed": 1},
-        "domain": {"min": [-2 * width, -0.01], "max": [3 * width, 1.3 * height]},
-        "contact": {"normal": "paper", "damping": "critical", "friction": 0.05},
-        "materials": [PAPER],
-        "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]},
-                  {"name": "left", "point": [0, 0], "normal": [1, 0]},
-                  {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
-        "generators": [{"kind": "clusters", "count": count, "radius": R, "material": "soil",
-                        "region": [[0, 0], [width, height]], "spacing": 1.05}],
-    }
+    return box_scene("effects_clusters", width, height,
+                     {"kind": "clusters", "count": count, "radius": R, "spacing": 1.05},
+                     {"dt": "auto", "seed": 1}, side=2.0, top=1.3)
 
 
 def with_effects(d: dict, **effects) -> td.Scene:

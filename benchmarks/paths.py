@@ -28,7 +28,7 @@ VARIANTS = (("serial", "serial", None), ("team, 1 thread", "team", "1"), ("team"
 def make_states(n: int, out: Path) -> dict:
     import taichidem as td
     from taichidem import builder
-    from speed import column_scene
+    from speed import column_scene, settle
     from vs_lammps import bench_scene
 
     paths = {"hertz": out / f"hertz_{n}.npz", "paper": out / f"paper_{n}.npz"}
@@ -41,10 +41,7 @@ def make_states(n: int, out: Path) -> dict:
         scene = td.Scene.from_dict(column_scene(n, "f32"))
         sim = td.Simulation(scene)
         dt_fill = builder.resolve_dt(scene, sim.bodies, "auto")
-        for _ in range(40):  # settle: at most 40 000 steps of dt_fill
-            sim.step(1000, dt=dt_fill)
-            if np.linalg.norm(sim.state()["v"], axis=1).max() < 0.02:
-                break
+        settle(sim, dt_fill)
         sim.remove_walls(["left", "right"])
         sim.dt = 2e-6  # the paper's
         sim.save(paths["paper"])

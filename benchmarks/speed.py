@@ -20,22 +20,38 @@ from taichidem import builder
 PAPER = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}
 
 
-def column_scene(n: int, precision: str, R: float = 0.002, spacing: float = 1.02) -> dict:
-    cols = math.ceil(math.sqrt(n))
-    width = cols * 2 * R * spacing * 1.0001
-    height = math.ceil(n / cols) * 2 * R * spacing * 1.0001
+def box_scene(name: str, width: float, height: float, generator: dict, simulation: dict,
+              side: float = 1.5, top: float = 1.2) -> dict:
+    """A width x height (m) column of the paper's material and law in a box (floor, left and right
+    walls); the domain reaches side x width beyond each wall and top x height up."""
     return {
-        "name": f"bench_{n}",
-        "simulation": {"dt": 2e-6, "precision": precision, "seed": 1},
-        "domain": {"min": [-1.5 * width, -0.01], "max": [2.5 * width, height * 1.2]},
+        "name": name,
+        "simulation": simulation,
+        "domain": {"min": [-side * width, -0.01], "max": [(1 + side) * width, top * height]},
         "contact": {"normal": "paper", "damping": "critical", "friction": 0.05},
         "materials": [PAPER],
         "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]},
                   {"name": "left", "point": [0, 0], "normal": [1, 0]},
                   {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
-        "generators": [{"kind": "spheres", "count": n, "radius": R, "material": "soil",
-                        "region": [[0, 0], [width, height]], "spacing": spacing, "jitter": 0.3}],
+        "generators": [dict(generator, material="soil", region=[[0, 0], [width, height]])],
     }
+
+
+def column_scene(n: int, precision: str, R: float = 0.002, spacing: float = 1.02) -> dict:
+    cols = math.ceil(math.sqrt(n))
+    width = cols * 2 * R * spacing * 1.0001
+    height = math.ceil(n / cols) * 2 * R * spacing * 1.0001
+    return box_scene(f"bench_{n}", width, height,
+                     {"kind": "spheres", "count": n, "radius": R, "spacing": spacing, "jitter": 0.3},
+                     {"dt": 2e-6, "precision": precision, "seed": 1})
+
+
+def settle(sim, dt: float):
+    """Step until the fastest particle is below 0.02 m/s, at most 40 000 steps of dt."""
+    for _ in range(40):
+        sim.step(1000, dt=dt)
+        if np.linalg.norm(sim.state()["v"], axis=1).max() < 0.02:
+            break
 
 
 def timed(sim, steps, dt):
@@ -62,10 +78,7 @@ def main():
         dt_fill = builder.resolve_dt(scene, sim.bodies, "auto")
         sim.step(1, dt=dt_fill)  # compile
         pour = timed(sim, args.steps, dt_fill)
-        for _ in range(40):  # settle (untimed): at most 40 000 steps of dt_fill (0.6 s)
-            sim.step(1000, dt=dt_fill)
-            if np.linalg.norm(sim.state()["v"], axis=1).max() < 0.02:
-                break
+        settle(sim, dt_fill)  # untimed: at most 40 000 steps of dt_fill (0.6 s)
         sim.remove_walls(["left", "right"])
         collapse = timed(sim, args.steps, 2e-6)
         z = 2 * len(sim.contacts()["i"]) / n

@@ -684,7 +684,7 @@ def make_kernels(cfg: Config, f: Fields):
             f.phi[i] = f.phi_new[i]
         update_flags()
 
-    # The two passes of the parallel paths, per particle, and what runs between them (serial code).
+    # The two passes of the team and parallel paths, per particle, and the incoming lists between them.
     @ti.func
     def relisting():
         """The incoming lists must be rebuilt this step: a rebuild, or the state was written or restored."""
