@@ -61,17 +61,21 @@ def dashpot_coefficient(mode: ti.template(), beta: ti.template(), mass, K):
 
 @ti.func
 def coulomb(e_s, d_s, mu, f_n):
-    """Shear force with the Coulomb limit |f_s| <= mu f_n (eq 2.19-2.21). When the trial force
-    e_s + d_s exceeds it, the contact slides: e_s = sign(e_s) mu f_n and the dashpot is dropped
-    (Cundall and Strack). Returns (f_s, e_s)."""
+    """Shear force with the Coulomb limit |f_s| <= mu f_n (eqs 2.19-2.21; Cundall and Strack 1979,
+    Geotechnique 29:47). e_s: the elastic (spring) part after this step's increment, d_s: the
+    dashpot part. When the trial force e_s + d_s exceeds the limit the contact slides: the force is
+    the limit with the sign of the trial force, f_s = sign(e_s + d_s) mu f_n, so it always opposes
+    the way the contact is being driven, and the spring keeps its elastic value clipped to the
+    limit, e_s <- clamp(e_s, -mu f_n, mu f_n). The clip never stores more than the slip put in,
+    and the part of f_s beyond the spring (f_s - e_s) has the sign of the slip velocity, so a
+    sliding contact does no more work on the particles than its spring releases: it never creates
+    energy. (Capping with the sign of e_s alone lets a dashpot-dominated reversal slide with
+    friction pointing along the slip.) Returns (f_s, e_s)."""
     f_s = e_s + d_s
     limit = mu * f_n
     if ti.abs(f_s) > limit:
-        s = ti.math.sign(e_s)
-        if s == 0.0:
-            s = ti.math.sign(f_s)
-        e_s = s * limit
-        f_s = e_s
+        f_s = ti.math.sign(f_s) * limit
+        e_s = ti.math.clamp(e_s, -limit, limit)
     return ti.Vector([f_s, e_s])
 
 

@@ -82,8 +82,13 @@ class ContactSection:
     friction: float = 0.05  # Coulomb coefficient mu (paper Table 4.1)
     stiffness: Optional[float] = None  # N/m, for normal = "linear"
     shear_ratio: Optional[float] = None  # K_s / K_n; default Mindlin 2(1-nu)/(2-nu)
+    # overlap / R* at which a contact stops the run (InstabilityError): past it the particles are
+    # about to pass through each other (too fast for dt, or packed far too tightly)
+    max_overlap: float = 0.5
 
     def _check(self, err):
+        if not 0 < self.max_overlap <= 2:
+            err("max_overlap", f"must be in (0, 2] (got {self.max_overlap})", "use 0.5 (overlap / R*)")
         if self.normal == "linear" and self.stiffness is None:
             err("stiffness", "is required for normal = \"linear\"", "set stiffness = 1e3 (N/m)")
         if self.stiffness is not None:
