@@ -234,7 +234,7 @@ def oscillator_dt(scene: Scene, b: Bodies) -> float:
 
     ratio = c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.max())
     rot = fx.rotation
-    m_pair_d = m / 2 if c.damping_mass == "reduced" else m  # kernels.damping_mass for equal particles
+    m_pair_d = m / 2 if c.reduced_mass else m  # kernels.damping_mass for equal particles
     t_mass = 1.0 / (1.0 / m + (R * R / I if rot else 0.0))  # the contact point's mass
     modes = []  # (mass, stiffness, dashpot)
     for m_eff, K, m_d in ((m, K_normal(1.0 / comp, R), m), (m / 2, K_normal(0.5 / comp, R / 2), m_pair_d)):
@@ -248,12 +248,12 @@ def oscillator_dt(scene: Scene, b: Bodies) -> float:
         inv_t = 1 / b.mass[i] + 1 / b.mass[j] + (b.radius[i] ** 2 / b.inertia[i] + b.radius[j] ** 2 / b.inertia[j]
                                                  if rot else 0.0)
         m_red = float(np.min(b.mass[i] * b.mass[j] / (b.mass[i] + b.mass[j])))
-        m_bd = m_red if c.damping_mass == "reduced" else 2 * m_red
+        m_bd = m_red if c.reduced_mass else 2 * m_red
         modes += [(m_red, kb, eta(m_bd, kb)), (float(np.min(1.0 / inv_t)), sr * kb, eta(m_bd, sr * kb))]
         if rot:
             kr = scene.bonds.rotational_ratio * kb * b.radius[i] * b.radius[j]
             Ired = b.inertia[i] * b.inertia[j] / (b.inertia[i] + b.inertia[j])
-            I_d = Ired if c.damping_mass == "reduced" else 2 * Ired
+            I_d = Ired if c.reduced_mass else 2 * Ired
             kr_min = float(np.max(kr))
             modes.append((float(np.min(Ired)), kr_min, eta(float(np.min(I_d)), kr_min)))
     return min(stable_dt(mm, kk, ee) for mm, kk, ee in modes if kk > 0)

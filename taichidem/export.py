@@ -135,7 +135,7 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             beta = restitution_beta(c.normal, c.restitution)
             # taichidem's pair dashpot mass: the harmonic mean (2 x LAMMPS's reduced m_eff) or the
             # reduced mass; a wall's: the particle's mass, as LAMMPS's m_eff
-            mass_factor = 1.0 if (wall or c.damping_mass == "reduced") else 2.0
+            mass_factor = 1.0 if (wall or c.reduced_mass) else 2.0
             alpha = beta * math.sqrt(mass_factor)
             if alpha > tsuji_alpha(0.0):
                 weak.append(f"restitution {c.restitution} ({'walls' if wall else 'pairs'}): taichidem's dashpot "

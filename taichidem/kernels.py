@@ -68,6 +68,7 @@ class Config:
     serial: bool = True  # the serial path (one thread); else the two-pass fields (team or parallel path)
     team: int = 0  # the two-pass fields: CPU threads of the team path (0: the parallel path, one launch per step)
     uniform: tuple = ()  # (name, value) pairs of the pair constants when all particles are alike
+    max_overlap: float = 0.5  # overlap / R* at which a contact stops the run
 
     @property
     def bonds(self) -> bool:
@@ -180,7 +181,8 @@ class Fields:
         add("rebuild", ti.i32, (1,))
         add("moved_far", ti.i32, (1,))
         add("overflow", ti.i32, (1,))
-        add("bad", ti.i32, (1,))  # the lowest particle whose state went non-finite (n: none)
+        add("bad", ti.i32, (1,))  # the lowest particle whose state went non-finite or too fast (n: none)
+        add("deep", ti.i32, (1,))  # the lowest particle with an overlap over max_overlap x R* (n: none)
         add("list_builds", ti.i32, (1,))  # neighbour-list rebuilds so far (LAMMPS's "Neighbor list builds")
         self._tree = fb.finalize()
         self.state_names = [nm for nm in STATE if nm in self.names]
@@ -316,6 +318,7 @@ def make_kernels(cfg: Config, f: Fields):
     ox, oy = cfg.grid_origin
     inv_cell = 1.0 / cfg.cell_size
     skin = cfg.skin
+    max_overlap = cfg.max_overlap
     gx, gy = cfg.gravity
     use_gravity = gx != 0.0 or gy != 0.0
     damp = cfg.damping
@@ -561,6 +564,8 @@ def make_kernels(cfg: Config, f: Fields):
                         if ti.static(cfg.shear_ratio < 0):
                             ratio = f.shear_ratio[i]
             if overlap > 0:
+                if overlap > max_overlap * R_star:  # about to pass through: stop (a rare path)
+                    ti.atomic_min(f.deep[0], i)
                 tan = ti.Vector([-nrm[1], nrm[0]])
                 du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
                 e_s_old = 0.0
@@ -630,7 +635,7 @@ def make_kernels(cfg: Config, f: Fields):
         return force, moment
 
     @ti.func
-    def integrate(i, force, moment, dt):
+    def integrate(i, force, moment, dt, ke_max):
         """Semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet (see dashpot_velocity). The serial
         path writes the new state to the *_new buffers (later rows still read time-t values),
         the parallel one in place (its forces are all computed before any particle moves)."""
@@ -643,9 +648,11 @@ def make_kernels(cfg: Config, f: Fields):
         if ti.static(verlet):
             f.acc[i] = a
             f.alpha[i] = alpha
-        # a non-finite (or absurd) velocity: note the lowest such particle; NaN fails every
-        # comparison, so `not <` catches NaN and Inf. A rare path, so its atomic costs nothing.
-        if not (v_next.dot(v_next) + w_next * w_next < 1e30):
+        # a non-finite velocity, or a kinetic energy above ke_max (J, more than the whole scene
+        # can supply, Simulation.kinetic_energy_bound: energy was created): note the lowest such
+        # particle. NaN fails every comparison, so `not <` catches NaN and Inf. A rare path, so
+        # its atomic costs nothing.
+        if not (f.mass[i] * v_next.dot(v_next) + f.inertia[i] * w_next * w_next < 2.0 * ke_max):
             ti.atomic_min(f.bad[0], i)
         x_next = f.x[i] + ti.cast(v_next * dt, ti.f64)
         phi_next = f.phi[i] + ti.cast(w_next * dt, ti.f64)
@@ -664,7 +671,7 @@ def make_kernels(cfg: Config, f: Fields):
             f.moved_far[0] = 1  # every writer writes 1: no atomic (a shared atomic costs 15 %)
 
     @ti.func
-    def serial_step(dt):
+    def serial_step(dt, ke_max):
         """One step, rows in index order: when row i integrates, every j < i has added its share."""
         if f.rebuild[0] != 0:
             sort_into_cells()
@@ -676,7 +683,7 @@ def make_kernels(cfg: Config, f: Fields):
             moment += f.pair_moment[i]
             f.pair_force[i] = ti.Vector([0.0, 0.0], dt=real)
             f.pair_moment[i] = 0.0
-            integrate(i, force, moment, dt)
+            integrate(i, force, moment, dt, ke_max)
         for i in range(n):  # commit the double buffer
             f.x[i] = f.x_new[i]
             f.v[i] = f.v_new[i]
@@ -733,7 +740,7 @@ def make_kernels(cfg: Config, f: Fields):
             f.in_slot[j, b] = slot
 
     @ti.func
-    def gather_pass(i, dt):
+    def gather_pass(i, dt, ke_max):
         """Pass 2: particle i adds the shares of the pairs that lower-index particles own, and moves."""
         if relisting():
             sort_incoming(i)
@@ -746,7 +753,7 @@ def make_kernels(cfg: Config, f: Fields):
             share -= f.c_f[a, k]
             if ti.static(cfg.friction):
                 share_m += -f.radius[i] * f.c_fs[a, k]
-        integrate(i, f.own_force[i] + share, f.own_moment[i] + share_m, dt)
+        integrate(i, f.own_force[i] + share, f.own_moment[i] + share_m, dt, ke_max)
 
     @ti.func
     def update_flags():
@@ -757,13 +764,13 @@ def make_kernels(cfg: Config, f: Fields):
             f.in_stale[0] = 0
 
     @ti.kernel
-    def run_serial(steps: ti.i32, dt: real):
+    def run_serial(steps: ti.i32, dt: real, ke_max: real):
         ti.loop_config(serialize=True)
         for _ in range(steps):
-            serial_step(dt)
+            serial_step(dt, ke_max)
 
     @ti.kernel
-    def run_parallel(dt: real):
+    def run_parallel(dt: real, ke_max: real):
         """One step as five tasks of one launch: the cell sort (serial, at a rebuild), pass 1, the
         incoming lists posted (at a rebuild), pass 2 (all three parallel), the flags (serial)."""
         ti.loop_config(serialize=True)
@@ -776,7 +783,7 @@ def make_kernels(cfg: Config, f: Fields):
             if relisting():
                 post_incoming(i)
         for i in range(n):
-            gather_pass(i, dt)
+            gather_pass(i, dt, ke_max)
         ti.loop_config(serialize=True)
         for _ in range(1):
             update_flags()
@@ -800,7 +807,7 @@ def make_kernels(cfg: Config, f: Fields):
                 break
 
     @ti.kernel
-    def run_team(steps: ti.i32, dt: real):
+    def run_team(steps: ti.i32, dt: real, ke_max: real):
         """`steps` steps in one launch by a team of T CPU threads, each on its own share of the
         particles, meeting at spin barriers between the passes (as MPI ranks and OpenMP threads
         do): the threads are woken once per launch, not five times per step (a sleeping vCPU takes
@@ -834,7 +841,7 @@ def make_kernels(cfg: Config, f: Fields):
                         b += 1
                         barrier(b)
                     for i in range(lo, hi):
-                        gather_pass(i, dt)
+                        gather_pass(i, dt, ke_max)
                     b += 1
                     barrier(b)
                 if t == 0 and steps > 0:

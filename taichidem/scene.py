@@ -77,7 +77,10 @@ class DomainSection:
 class ContactSection:
     normal: Literal["paper", "hertz", "linear"] = "paper"
     damping: Literal["critical", "restitution", "none"] = "critical"
-    damping_mass: Literal["particle", "reduced"] = "particle"
+    # the dashpot's mass: "particle" (the paper's m; 2 m_i m_j / (m_i + m_j) for unequal ones) or
+    # "reduced" (m_i m_j / (m_i + m_j)); default "particle" under critical damping (the paper's) and
+    # "reduced" under restitution, the mass its dashpot is calibrated on, so e is the one asked for
+    damping_mass: Optional[Literal["particle", "reduced"]] = None
     restitution: float = 0.5  # coefficient of restitution, for damping = "restitution"
     friction: float = 0.05  # Coulomb coefficient mu (paper Table 4.1)
     stiffness: Optional[float] = None  # N/m, for normal = "linear"
@@ -85,6 +88,11 @@ class ContactSection:
     # overlap / R* at which a contact stops the run (InstabilityError): past it the particles are
     # about to pass through each other (too fast for dt, or packed far too tightly)
     max_overlap: float = 0.5
+
+    @property
+    def reduced_mass(self) -> bool:
+        """The dashpots use the reduced mass (see damping_mass)."""
+        return self.damping_mass == "reduced" or (self.damping_mass is None and self.damping == "restitution")
 
     def _check(self, err):
         if not 0 < self.max_overlap <= 2:

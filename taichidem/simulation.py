@@ -102,9 +102,26 @@ def _uniform_constants(b, contact) -> tuple:
         return ()
     R, m, comp, sr = float(b.radius[0]), float(b.mass[0]), float(b.compliance[0]), float(b.shear_ratio[0])
     ratio = contact.shear_ratio if contact.shear_ratio is not None else sr
-    m_d = m / 2 if contact.damping_mass == "reduced" else m  # the pair's (see kernels.damping_mass)
+    m_d = m / 2 if contact.reduced_mass else m  # the pair's (see kernels.damping_mass)
     return (("rsum", 2 * R), ("E_star", 1 / (2 * comp)), ("R_star", R / 2), ("m_d", m_d), ("ratio", ratio),
             ("E_wall", 1 / comp), ("R", R), ("m", m), ("ratio_wall", ratio))
+
+
+def _energy_budget(scene, b, cfg) -> tuple:
+    """The terms of `Simulation.kinetic_energy_bound`: (initial kinetic energy J, sum m |g| N,
+    the domain's diagonal m, the largest initial speed m/s, |g| m/s^2, the elastic energy J of 3
+    contacts per particle at max_overlap x R*, the stiffest contact: a particle on a wall)."""
+    ke0 = float(0.5 * np.sum(b.mass * np.sum(b.v ** 2, axis=1)) + 0.5 * np.sum(b.inertia * b.omega ** 2))
+    g = math.hypot(*cfg.gravity)
+    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
+    v0 = float(np.max(np.linalg.norm(b.v, axis=1) + np.abs(b.omega) * b.radius)) if b.n else 0.0
+    R = float(b.radius.max())
+    delta = cfg.max_overlap * R
+    if cfg.normal == "linear":
+        u = 0.5 * cfg.k_linear * delta ** 2
+    else:  # Hertz: 8/15 E* sqrt(R*) delta^5/2 (the paper's incremental law stores less)
+        u = 8.0 / 15.0 * float(1.0 / b.compliance.min()) * math.sqrt(R) * delta ** 2.5
+    return ke0, float(np.sum(b.mass)) * g, math.hypot(x1 - x0, y1 - y0), v0, g, 3.0 * b.n * u
 
 
 def _to_half_lists(a: dict) -> dict:
@@ -172,7 +189,7 @@ class Simulation:
             n=n, slots=slots, n_walls=len(b.wall_names),
             bond_slots=int(np.bincount(b.bonds.ravel(), minlength=n).max()) if use_bonds else 0,
             grid_origin=(x0, y0), cell_size=cell, grid_shape=grid_shape, skin=skin, real=self.precision,
-            normal=c.normal, damping=damping, reduced_mass=c.damping_mass == "reduced",
+            normal=c.normal, damping=damping, reduced_mass=c.reduced_mass,
             beta=restitution_beta(c.normal, c.restitution) if damping == "restitution" else 0.0,
             mu=c.friction, k_linear=float(c.stiffness or 0.0),
             shear_ratio=-1.0 if c.shear_ratio is None else c.shear_ratio,  # < 0: Mindlin per particle
@@ -181,7 +198,8 @@ class Simulation:
             bond_kn=builder.default_bond_stiffness(scene, b) if use_bonds else 0.0, bond_shear_ratio=bond_ratio,
             bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0,
             serial=path == "serial", team=cpu_threads() if path == "team" else 0,
-            uniform=_uniform_constants(b, c))
+            uniform=_uniform_constants(b, c), max_overlap=c.max_overlap)
+        self._energy = _energy_budget(scene, b, self.config)
         self._allocate(self.config)
         self._upload_bodies()
 
@@ -195,7 +213,8 @@ class Simulation:
         b, cfg = self.bodies, self.config
         up = {name: getattr(b, name) for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia",
                                                    "compliance", "shear_ratio", "cluster")}
-        up.update(inv_mass=1.0 / b.mass, inv_inertia=1.0 / b.inertia, rebuild=np.ones(1), bad=np.full(1, cfg.n))
+        up.update(inv_mass=1.0 / b.mass, inv_inertia=1.0 / b.inertia, rebuild=np.ones(1), bad=np.full(1, cfg.n),
+                  deep=np.full(1, cfg.n))
         if not cfg.rotation:  # rotation off: no spin at all, not even an initial one
             up["omega"] = np.zeros(cfg.n)
         if cfg.n_walls:
@@ -220,11 +239,10 @@ class Simulation:
             k = min(CHUNK_STEPS, n - done)
             self.fields.backup()
             self._launch(k, dt)
-            flags = self.fields.read(["overflow", "bad"] + (["team_failed"] if self.config.team else []))
+            flags = self.fields.read(["overflow", "bad", "deep"] + (["team_failed"] if self.config.team else []))
             if int(flags.get("team_failed", [0])[0]):  # the team's threads did not all run: redo per step
                 self.fields.restore()  # (the discarded chunk's flags are garbage too: reset them)
-                self.fields.write({"team_failed": np.zeros(1), "bad": np.full(1, self.config.n),
-                                   "overflow": np.zeros(1)})
+                self.fields.write({"team_failed": np.zeros(1), "overflow": np.zeros(1), **self._clear_flags()})
                 self.path = "parallel"
                 warnings.warn(f"{self.scene.name}: the CPU threads of the team kernel did not all start "
                               f"(another program busy on the cores?); continuing with one launch per step")
@@ -234,9 +252,9 @@ class Simulation:
                 self.fields.restore()
                 self._regrow(max(2 * self.config.slots, need + 2))
                 continue  # redo this chunk with room for every neighbour
-            if int(flags["bad"][0]) < self.config.n:
+            if min(int(flags["bad"][0]), int(flags["deep"][0])) < self.config.n:
                 self.fields.restore()
-                self.fields.write({"bad": np.full(1, self.config.n)})
+                self.fields.write(self._clear_flags())
                 self.step_wall_s += _time.perf_counter() - t0
                 self._locate_blowup(k, dt)  # raises InstabilityError
             done += k
@@ -245,29 +263,62 @@ class Simulation:
         ti.sync()
         self.step_wall_s += _time.perf_counter() - t0
 
+    def _clear_flags(self) -> dict:
+        return {"bad": np.full(1, self.config.n), "deep": np.full(1, self.config.n)}
+
+    def kinetic_energy_bound(self, time: float) -> float:
+        """J: more kinetic energy than any one particle can hold at `time` s without energy being
+        created: the scene's initial kinetic energy, plus what gravity can give every particle
+        falling the domain's diagonal and then freely for `time` (m g (L + v0 t + g t^2 / 2)), plus
+        the elastic energy of 3 contacts per particle at the largest overlap a run allows
+        ([contact] max_overlap), times a safety factor of 4. A particle above it stops the run:
+        the instability guard, long before its speed overflows."""
+        ke0, m_g, L, v0, g, elastic = self._energy
+        return 4.0 * (ke0 + m_g * (L + v0 * time + 0.5 * g * time * time) + elastic)
+
     def _locate_blowup(self, k: int, dt: float):
-        """From the chunk's snapshot, one step at a time to the first that goes non-finite; leave
-        the state just before it and raise InstabilityError with a diagnosis."""
+        """From the chunk's snapshot, one step at a time to the first that goes non-finite, too
+        fast or too deep; leave the state just before it and raise InstabilityError with a diagnosis."""
         for s in range(k):
             self.fields.backup()
             self._launch(1, dt)
-            bad = int(self.fields.read(["bad"])["bad"][0])
-            if bad < self.config.n:
+            flags = self.fields.read(["bad", "deep"])
+            bad, deep = int(flags["bad"][0]), int(flags["deep"][0])
+            if min(bad, deep) < self.config.n:
                 self.fields.restore()
-                self.fields.write({"bad": np.full(1, self.config.n)})
+                self.fields.write(self._clear_flags())
                 break
             self.steps += 1
             self.time += dt
         else:  # not reproduced step by step (cannot happen: the steps are the same arithmetic)
-            bad = 0
-        raise self._instability(bad, dt)
+            bad, deep = 0, self.config.n
+        raise self._instability(bad, dt, deep)
 
-    def _instability(self, i: int, dt: float) -> InstabilityError:
+    def _instability(self, i: int, dt: float, deep: int | None = None) -> InstabilityError:
+        n = self.config.n
+        deep = n if deep is None else deep
         st, c = self.state(), self.contacts()
         R = self.bodies.radius
+        crit = builder.critical_dt(self.scene, self.bodies)
+        if deep < n and i >= n:  # an overlap past max_overlap x R*: particles about to pass through
+            i = deep
+            mine = ((c["i"] == i) | (c["j"] == i)) & ~c["bonded"]
+            v = st["v"]
+            other = np.where(c["i"][mine] == i, c["j"][mine], c["i"][mine])
+            rel = [float(np.linalg.norm(v[i] - (v[o] if o >= 0 else 0.0))) for o in other]
+            speed = max(rel) if rel else float(np.linalg.norm(v[i]))
+            R_star = [R[i] * R[o] / (R[i] + R[o]) if o >= 0 else R[i] for o in other]
+            depth = max((ov / rs for ov, rs in zip(c["overlap"][mine], R_star)), default=0.0)
+            cause = (f"particle {i} overlaps a neighbour by {depth:.2g} x R* (over [contact] max_overlap = "
+                     f"{self.config.max_overlap:g}), closing at {speed:.3g} m/s, {speed * dt:.3g} m per step of "
+                     f"{dt:.3g} s: the particles are about to pass through each other; lower dt (\"auto\" "
+                     f"accounts for the initial speeds), slow the particles, or start them apart")
+            x = st["x"][i]
+            msg = (f"{self.scene.name}: a contact went too deep at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
+                   f"particle {i} at ({x[0]:.4g}, {x[1]:.4g}) m; likely cause: {cause}")
+            return InstabilityError(msg, self.steps + 1, self.time + dt, i, cause)
         mine = (c["i"] == i) | (c["j"] == i)
         rel = np.array([ov / R[i] for ov in c["overlap"][mine]]) if mine.any() else np.zeros(1)
-        crit = builder.critical_dt(self.scene, self.bodies)
         if dt > crit:
             cause = f"dt = {dt:.3g} s is {dt / crit:.2g} x the critical estimate {crit:.3g} s: lower dt (or use \"auto\")"
         elif rel.max() > 0.2:
@@ -277,19 +328,20 @@ class Simulation:
             cause = (f"dt = {dt:.3g} s ({dt / crit:.2g} x the critical estimate) is too large for the stiffest "
                      f"contact or bond here: lower dt")
         x, v = st["x"][i], float(np.linalg.norm(st["v"][i]))
-        msg = (f"{self.scene.name}: the state went non-finite at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
+        msg = (f"{self.scene.name}: the state went non-finite or faster than energy allows at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
                f"first at particle {i} (at ({x[0]:.4g}, {x[1]:.4g}) m, {v:.3g} m/s the step before); "
                f"likely cause: {cause}")
         return InstabilityError(msg, self.steps + 1, self.time + dt, i, cause)
 
     def _launch(self, k: int, dt: float):
+        ke_max = self.kinetic_energy_bound(self.time + k * dt)
         if self.path == "serial":
-            self.kernels.run_serial(k, dt)
+            self.kernels.run_serial(k, dt, ke_max)
         elif self.path == "team":
-            self.kernels.run_team(k, dt)
+            self.kernels.run_team(k, dt, ke_max)
         else:
             for _ in range(k):
-                self.kernels.run_parallel(dt)
+                self.kernels.run_parallel(dt, ke_max)
 
     def _regrow(self, slots: int):
         import dataclasses
