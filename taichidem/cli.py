@@ -44,6 +44,8 @@ def _parser():
             s.add_argument("--render", action=argparse.BooleanOptionalAction, default=None,
                            help="draw the movies and stills (default: the scene's [output] render)")
             s.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint.npz is in DIR")
+            s.add_argument("--overwrite", action="store_true",
+                           help="replace an earlier run in the output folder (its files are removed first)")
     st = sub.add_parser("study", help="measured studies: `study accuracy` (what accuracy costs in time)")
     st.add_argument("what", choices=["accuracy"])
     st.add_argument("scene", nargs="?", help="study this scene's material and particle size (default: the paper's)")
@@ -98,23 +100,23 @@ def cmd_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .simulation import Simulation, resolve_arch
+    from .simulation import Simulation
 
     if args.resume:
-        if args.scene or args.set or args.precision:
-            raise SceneError("--resume", "SCENE", "a resumed run continues its own scene",
-                             "give either SCENE (a new run) or --resume DIR, not both, and no --set/--precision")
+        if args.scene or args.set or args.precision or args.overwrite:
+            raise SceneError("--resume", "SCENE", "a resumed run continues its own scene, in its own folder",
+                             "give either SCENE (a new run) or --resume DIR, not both, and no --set/--precision/"
+                             "--overwrite")
         if args.out and Path(args.out).resolve() != Path(args.resume).resolve():
             raise SceneError("--out", args.out, "a resumed run writes into the folder it resumes (its frames, "
                              "initial state and history are there)", "leave out --out, or copy the folder first")
         out = Path(args.resume)
-        sim = _load_checkpoint(Path(args.resume) / "checkpoint.npz", args.arch)
+        sim = _load_checkpoint(out, args.arch)
         scene, resume = sim.scene, sim.loaded_extra
     else:
         if not args.scene:
             raise SceneError("taichidem run", "SCENE", "is missing", "give a scene file, or --resume DIR")
         scene, _, _ = _prepare(args)
-        resolve_arch(args.arch)  # before the output folder is made
         out = Path(args.out) if args.out else Path("outputs") / scene.name
         sim, resume = None, None
     if args.render is not None:
@@ -125,12 +127,10 @@ def cmd_run(args) -> int:
         render = scene.output.render
     if render:
         check_vulkan()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise SceneError(str(out), "--out", f"cannot be made a folder ({e.strerror})", "give a folder path") from None
+    # everything that can refuse the run (the backend, the thread count, the grid, the folder)
+    # before the output folder is made or touched
     sim = sim or Simulation(scene, arch=args.arch)
-    summary = sim.run(out, progress=not args.quiet, render=render, resume=resume)
+    summary = sim.run(out, progress=not args.quiet, render=render, resume=resume, overwrite=args.overwrite)
     keys = ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
             "initial_height_m", "final_height_m", "runout_m", "runout_p95_m", "runout_front_m",
             "coordination_number", "max_normal_force_N", "frames", "render_time_s")
@@ -139,20 +139,32 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _load_checkpoint(path: Path, arch: str):
+def _load_checkpoint(out: Path, arch: str):
+    """The Simulation of the unfinished run in folder `out`, checked: the checkpoint is readable
+    and valid, and it is the one the run in that folder wrote (its run.json)."""
+    from .protocol import check_progress
     from .simulation import Simulation
 
+    path = out / "checkpoint.npz"
     if not path.exists():
-        raise SceneError(str(path), "<file>", "does not exist",
-                         "give the output folder of a run that wrote a checkpoint (every "
-                         "[output] checkpoint_every_wall_s, or on Ctrl-C)")
-    try:
-        sim = Simulation.load(path, arch=arch)
-    except (OSError, ValueError, KeyError) as e:
-        raise SceneError(str(path), "<file>", f"is not a readable checkpoint ({e})", "use another run's folder") from None
+        done = " (the run there has finished: summary.json)" if (out / "summary.json").exists() else ""
+        raise SceneError(str(path), "<file>", "does not exist" + done,
+                         "give the output folder of an unfinished run that wrote a checkpoint (every "
+                         "[output] checkpoint_every_wall_s, or on Ctrl-C, SIGTERM or SIGHUP)")
+    sim = Simulation.load(path, arch=arch)
     if "protocol" not in sim.loaded_extra:
         raise SceneError(str(path), "<file>", "holds a state but no protocol progress",
                          "resume from a checkpoint.npz that a run wrote")
+    check_progress(sim.scene, sim.loaded_extra["protocol"], str(path), sim.config.n)
+    mine = sim.loaded_extra["protocol"].get("run_id")
+    try:
+        folder = json.loads((out / "run.json").read_text()).get("run_id") if (out / "run.json").exists() else None
+    except (OSError, ValueError, AttributeError):
+        folder = "unreadable"
+    if mine != folder:
+        raise SceneError(str(path), "<file>", f"does not belong to the run in {out} (run.json names run "
+                         f"{folder}, the checkpoint run {mine})", "resume the folder the checkpoint was written in, "
+                         "or start the run afresh with --overwrite")
     return sim
 
 
@@ -180,6 +192,8 @@ def compare_runs(a: dict, b: dict, name_a: str, name_b: str) -> tuple[str, list]
 
 
 def cmd_compare(args) -> int:
+    from .protocol import write_atomic
+
     runs = []
     for d in (args.run_a, args.run_b):
         path = Path(d) / "summary.json"
@@ -187,12 +201,21 @@ def cmd_compare(args) -> int:
             runs.append(json.loads(path.read_text()))
         except (OSError, ValueError) as e:
             raise SceneError(str(path), "<file>", f"cannot be read ({e})", "run the scene first: taichidem run SCENE")
+        need = [k for k, _ in COMPARED[:8]]
+        missing = [k for k in need if not isinstance(runs[-1], dict) or not isinstance(runs[-1].get(k), (int, float))]
+        if missing:
+            raise SceneError(str(path), missing[0], "is missing or not a number (the summary of an unfinished or "
+                             "older run?)", "run the scene again: taichidem run SCENE --overwrite")
     labels = [Path(args.run_a).name, Path(args.run_b).name]
     text, _ = compare_runs(runs[0], runs[1], *labels)
-    print(text)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "comparison.md").write_text(text)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / "comparison.md", text)
+    except OSError as e:
+        raise SceneError(str(out), "--out", f"cannot be made a folder or written ({e.strerror})",
+                         "give a writable folder path") from None
+    print(text)
     print(f"written {out / 'comparison.md'}")
     from .media import compare_figures
 
@@ -249,9 +272,14 @@ def main(argv=None) -> int:
     except FloatingPointError as e:  # the run blew up: say where, no traceback
         print(f"taichidem: error: {e}", file=sys.stderr)
         return 1
-    except Interrupted as e:  # Ctrl-C: a checkpoint was written
+    except Interrupted as e:  # Ctrl-C, SIGTERM, SIGHUP: a checkpoint was written
         print(f"taichidem: {e}", file=sys.stderr)
-        return 130
+        return 128 + e.signum
+    except OSError as e:  # a full disk, a folder made read-only mid-run: what was written is kept
+        where = f" {e.filename}" if e.filename else ""
+        print(f"taichidem: error: cannot write{where} ({e.strerror or e}); fix: free disk space or give a writable "
+              f"--out; files already written are kept", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("taichidem: interrupted", file=sys.stderr)
         return 130

@@ -9,15 +9,28 @@ chosen and the mass's extent recorded, for runout.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import os
+import shutil
+import signal
 import time as _time
+import uuid
 from pathlib import Path
 
 import numpy as np
 
 from . import builder
 from .simulation import InstabilityError
+
+# What a run writes into its folder (the movies and stills only when rendering); `--overwrite`
+# removes exactly these, and a folder holding any of them holds a run.
+RUN_FILES = ("run.json", "summary.json", "history.csv", "initial.npz", "final.npz", "checkpoint.npz",
+             "last_good.npz", "collapse.mp4", "collapse.gif", "skeleton.mp4", "initial.png", "final.png",
+             "skeleton.png", "frames")
+# The signals that end a run with a checkpoint: Ctrl-C, a batch scheduler or `timeout`, a closed terminal.
+STOP_SIGNALS = tuple(getattr(signal, nm) for nm in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, nm))
 
 HISTORY_COLUMNS = ["time_s", "phase", "kinetic_energy_J", "contacts", "bonds_in_tension", "max_speed_m_s",
                    "probe_max_normal_force_N", "probe_min_normal_force_N", "probe_sum_normal_force_N"]
@@ -112,19 +125,105 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
     return out
 
 
+def write_atomic(path, data):
+    """Write text or bytes to `path` through a temporary file in the same folder and a rename, so a
+    full disk or a crash leaves the old file (or none), never a truncated one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        if isinstance(data, str):
+            tmp.write_text(data)
+        else:
+            tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def run_files(out) -> list:
+    """The files of an earlier run in folder `out` (RUN_FILES that exist)."""
+    out = Path(out)
+    return [nm for nm in RUN_FILES if (out / nm).exists()] if out.is_dir() else []
+
+
+def prepare_folder(out, scene, overwrite: bool = False):
+    """Check (before anything is written) that `out` can take a new run: a folder or nothing, not
+    holding an earlier run unless `overwrite` (then that run's files are removed), writable."""
+    from .scene import SceneError
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SceneError(str(out), "--out", "is a file, not a folder", "give a folder path")
+    old = run_files(out)
+    if old and not overwrite:
+        raise SceneError(str(out), "--out", f"holds an earlier run ({', '.join(old)})",
+                         f"pass --overwrite to replace it, --resume {out} to continue it, or --out another folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write_test_{os.getpid()}"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as e:
+        raise SceneError(str(out), "--out", f"cannot be written ({e.strerror})",
+                         "give a writable folder with free space") from None
+    for nm in old:
+        target = out / nm
+        shutil.rmtree(target) if target.is_dir() else target.unlink()
+
+
+def check_progress(scene, state, source: str, n: int):
+    """A checkpoint's protocol progress must fit its scene (phase index, steps done, history rows,
+    initial state): else a SceneError naming the file (an edited or foreign checkpoint)."""
+    from .scene import SceneError
+
+    def bad(what):
+        return SceneError(source, "<file>", f"is not a checkpoint this run can continue: its protocol progress "
+                          f"has {what}", "resume from the checkpoint.npz of an unfinished run, or start afresh")
+
+    if not isinstance(state, dict):
+        raise bad("no table")
+    phases = scene.run_phases()
+    phase, done = state.get("phase"), state.get("done")
+    if not isinstance(phase, int) or isinstance(phase, bool) or not 0 <= phase < len(phases):
+        raise bad(f"a phase index {phase!r} outside 0..{len(phases) - 1}")
+    if done is not None and (not isinstance(done, int) or isinstance(done, bool) or done < 0):
+        raise bad(f"a step count {done!r} that is not one")
+    t = state.get("t_start", 0.0)
+    if not isinstance(t, (int, float)) or not math.isfinite(t):
+        raise bad(f"a phase start time {t!r}")
+    history = state.get("history", [])
+    if not isinstance(history, list) or any(not isinstance(r, list) or len(r) != len(HISTORY_COLUMNS)
+                                            for r in history):
+        raise bad("history rows of the wrong shape")
+    initial = state.get("initial")
+    if initial is not None and (not isinstance(initial, dict) or not {"left_m", "right_m", "height_m", "probe",
+                                                                      "time_s"} <= set(initial)):
+        raise bad("an initial state without its extent or probe")
+    if initial is not None and not (isinstance(initial["probe"], int) and 0 <= initial["probe"] < n):
+        raise bad(f"a probe particle {initial['probe']!r} outside 0..{n - 1}")
+
+
 def outside_domain(sim, x):
     (x0, y0), (x1, y1) = sim.scene.domain.min, sim.scene.domain.max
     return np.sum((x[:, 0] < x0) | (x[:, 0] > x1) | (x[:, 1] < y0) | (x[:, 1] > y1))
 
 
 class Interrupted(KeyboardInterrupt):
-    """Ctrl-C during a run: a checkpoint was written; `taichidem run --resume DIR` continues."""
+    """Ctrl-C, SIGTERM or SIGHUP during a run: a checkpoint was written; `taichidem run --resume DIR`
+    continues. `signum` is the signal's number (the CLI exits with 128 + signum)."""
+
+    def __init__(self, message, signum=signal.SIGINT):
+        super().__init__(message)
+        self.signum = int(signum)
 
 
 def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None = None,
-                 resume: dict | None = None) -> dict:
+                 resume: dict | None = None, overwrite: bool = False) -> dict:
     """render: draw movies and stills (None: the scene's [output] render); needs out_dir.
-    resume: the protocol state saved in a checkpoint (`Simulation.load(...).loaded_extra`)."""
+    resume: the protocol state saved in a checkpoint (`Simulation.load(...).loaded_extra`).
+    overwrite: a folder that holds an earlier run is an error (SceneError) unless this is set;
+    then that run's files are removed first."""
     scene = sim.scene
     out = Path(out_dir) if out_dir is not None else None
     render = scene.output.render if render is None else render
@@ -132,9 +231,17 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
         from .render import check_vulkan
 
         check_vulkan()  # before anything is written
+    state = resume.get("protocol") if resume else None
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    run = _Run(sim, out, progress, resume.get("protocol") if resume else None)
+        if state is None:
+            prepare_folder(out, scene, overwrite)
+            state_id = uuid.uuid4().hex
+            write_atomic(out / "run.json", json.dumps({"run_id": state_id, "scene": scene.name}, indent=1) + "\n")
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+    run = _Run(sim, out, progress, state)
+    if out is not None and state is None:
+        run.run_id = state_id
     if render and out is not None:
         from .render import Recorder
 
@@ -159,32 +266,32 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
 
 
 class _CtrlC:
-    """While active, the first Ctrl-C only sets `hit` (the run checkpoints at the next step
-    boundary and stops); a second one interrupts at once."""
+    """While active, the first Ctrl-C, SIGTERM or SIGHUP only sets `hit` (the run checkpoints at
+    the next step boundary and stops); a second one acts as it would have without us (Ctrl-C
+    interrupts at once, SIGTERM and SIGHUP terminate)."""
 
     def __init__(self):
         self.hit = False
-        self._old = None
+        self.signum = signal.SIGINT
+        self._old = {}
 
     def __enter__(self):
-        import signal
         import threading
 
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handle)
+            for sig in STOP_SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handle)
         return self
 
     def _handle(self, signum, frame):
-        import signal
-
         self.hit = True
-        signal.signal(signal.SIGINT, self._old)
+        self.signum = signum
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
     def __exit__(self, *exc):
-        import signal
-
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
         return False
 
 
@@ -209,6 +316,7 @@ class _Run:
         self.history = [list(r) for r in st.get("history", [])]
         self.render_state = st.get("render")
         self.resumed = state is not None
+        self.run_id = st.get("run_id")  # binds checkpoints to the run.json of their folder
         # a bond counts as in tension beyond 0.1 % of a particle's weight, not at rounding noise
         g = max(abs(self.scene.simulation.gravity[1]), 1e-12)
         self.tension_floor = 1e-3 * float(sim.bodies.mass.mean()) * g
@@ -219,7 +327,7 @@ class _Run:
     def snapshot(self) -> dict:
         rec = self.rec
         return {"phase": self.phase, "done": self.done, "t_start": self.t_start, "initial": self.initial,
-                "history": self.history,
+                "history": self.history, "run_id": self.run_id,
                 "render": None if rec is None else {"active": rec.active, "frames": rec.frames,
                                                     "next_time": rec.next_time}}
 
@@ -274,7 +382,12 @@ class _Run:
 
             bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", mininterval=1.0, bar_format=
                        "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
-            bar.update(sum(p.duration for p in phases[:self.phase]))
+
+        def advance(k, into):  # the bar at phase k's start + `into` s (clamped: float sums overshoot)
+            if bar is not None:
+                to = min(sum(p.duration for p in phases[:k]) + min(into, phases[k].duration), bar.total)
+                bar.update(max(0.0, to - bar.n))
+
         if self.resumed:
             if rec is not None:
                 self._resume_render()
@@ -294,7 +407,7 @@ class _Run:
                 self.done = 0
             if bar is not None:
                 bar.set_description(f"{scene.name}: {ph.name or k}", refresh=False)
-                bar.update(sim.time - self.t_start)
+            advance(k, sim.time - self.t_start)
             every_hist = max(1, round(scene.output.history_interval / sim.dt))
             every_rest = max(1, round(scene.output.rest_check_interval / sim.dt))
             total = max(1, round(ph.duration / sim.dt))
@@ -309,8 +422,7 @@ class _Run:
                 sim.step(nxt - done)
                 if rec is not None:
                     rec.maybe_frame()
-                if bar is not None:
-                    bar.update(nxt * sim.dt - done * sim.dt)
+                advance(k, nxt * sim.dt)
                 self.done = done = nxt
                 if done % every_hist == 0 or done == total:
                     self.record(ph.name)
@@ -325,8 +437,7 @@ class _Run:
                 self._maybe_checkpoint()
             if self.history[-1][0] != sim.time:
                 self.record(ph.name)  # every phase's last row is its end state
-            if bar is not None:
-                bar.update(ph.duration - (sim.time - self.t_start))
+            advance(k, ph.duration)
             self.done = None
             if k == self.init_at:
                 self.mark_initial()
@@ -342,8 +453,10 @@ class _Run:
         if self.stop is not None and self.stop.hit:
             self.checkpoint()
             where = f"; resume with: taichidem run --resume {self.out}" if self.out is not None else ""
-            raise Interrupted(f"{self.scene.name}: interrupted at t = {self.sim.time:.6g} s (step {self.sim.steps})"
-                              + (f", checkpoint written to {self.out / 'checkpoint.npz'}" if self.out else "") + where)
+            name = signal.Signals(self.stop.signum).name
+            raise Interrupted(f"{self.scene.name}: interrupted ({name}) at t = {self.sim.time:.6g} s (step "
+                              f"{self.sim.steps})" + (f", checkpoint written to {self.out / 'checkpoint.npz'}"
+                                                      if self.out else "") + where, self.stop.signum)
         if self.sim.time >= self.next_checkpoint_time - 0.5 * self.sim.dt or now >= self.next_checkpoint_wall:
             self.checkpoint()
             o = self.scene.output
@@ -367,12 +480,15 @@ class _Run:
         summary["particle_steps_per_s"] = sim.config.n * steps / sim.step_wall_s if sim.step_wall_s else 0.0
         summary["resumed"] = self.resumed
         if out is not None:
-            with open(out / "history.csv", "w", newline="") as fh:
-                w = csv.writer(fh)
-                w.writerow(HISTORY_COLUMNS)
-                w.writerows(self.history)
+            text = io.StringIO(newline="")
+            w = csv.writer(text)
+            w.writerow(HISTORY_COLUMNS)
+            w.writerows(self.history)
+            write_atomic(out / "history.csv", text.getvalue())
             sim.save(out / "final.npz", extra={"initial": self.initial})
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+            # the run is complete: its checkpoint would only let --resume redo the end over it
+            (out / "checkpoint.npz").unlink(missing_ok=True)
         return summary
 
 

@@ -76,7 +76,12 @@ def init_taichi(arch: str = "cpu", precision: str = "f32"):
         raise ArchError(f"environment variable TAICHIDEM_THREADS={raw!r} is not a thread count; "
                         f"fix: set it to a whole number >= 1, or unset it to use every core")
     # every CPU this process may run on (Taichi's default counts the machine's, affinity ignored)
-    threads = int(raw) if raw else len(os.sched_getaffinity(0))
+    usable = len(os.sched_getaffinity(0))
+    if raw and int(raw) > usable:
+        raise ArchError(f"environment variable TAICHIDEM_THREADS={raw} is more than the {usable} CPUs this process "
+                        f"may use; fix: set it to at most {usable} (spinning threads on shared cores stall the team "
+                        f"kernel), or unset it")
+    threads = int(raw) if raw else usable
     key = (arch, precision, threads)
     if _runtime["key"] == key:
         return
@@ -439,26 +444,100 @@ class Simulation:
 
     @classmethod
     def load(cls, path, arch: str = "cpu", kernel_path: str | None = None) -> "Simulation":
-        with np.load(path) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k[len("field_"):]: z[k] for k in z.files if k.startswith("field_")}
+        """A Simulation continuing the state saved by `save`. A file that is not a checkpoint, or
+        a truncated, empty or edited one (fields missing, of the wrong shape, non-finite, neighbour
+        or bond indices out of range, a clock that is not one) is refused with a SceneError naming
+        the file and what is wrong; nothing is half loaded."""
+        import zipfile
+        import zlib
+
+        from .scene import SceneError
+
+        src = str(path)
+
+        def bad(problem):
+            return SceneError(src, "<file>", f"is not a checkpoint this run can continue: {problem}",
+                              "resume from the checkpoint.npz of an unfinished run, or start the run afresh")
+
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                arrays = {k[len("field_"):]: np.asarray(z[k]) for k in z.files if k.startswith("field_")}
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+            raise bad(f"unreadable ({type(e).__name__}: {e})") from None
+        kinds = {"scene": dict, "scene_name": str, "source": str, "time": (int, float), "steps": int,
+                 "dt": (int, float), "precision": str, "slots": int, "extra": dict}
+        for key, kind in kinds.items():
+            if not isinstance(meta, dict) or not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+                raise bad(f"its metadata lacks a valid {key!r}")
+        if not (math.isfinite(meta["time"]) and meta["time"] >= 0 and meta["steps"] >= 0
+                and math.isfinite(meta["dt"]) and meta["dt"] > 0 and 1 <= meta["slots"] <= 4096
+                and meta["precision"] in ("f32", "f64")):
+            raise bad(f"its clock or layout is not valid (time {meta['time']}, steps {meta['steps']}, dt "
+                      f"{meta['dt']}, slots {meta['slots']}, precision {meta['precision']!r})")
         scene = Scene.from_dict(meta["scene"], name=meta["scene_name"], source=meta["source"])
         sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"], kernel_path=kernel_path)
-        if not meta.get("half_lists", False):  # written by 0.1's parallel path (full lists)
-            arrays = _to_half_lists(arrays)
+        try:
+            if not meta.get("half_lists", False):  # written by 0.1's parallel path (full lists)
+                arrays = _to_half_lists(arrays)
+            arrays = sim._checked_state(arrays)
+        except (KeyError, IndexError, TypeError, ValueError) as e:
+            sim.fields.destroy()
+            raise bad(str(e)) from None
         sim.fields.write(arrays)
-        sim.time, sim.steps, sim.dt = meta["time"], meta["steps"], meta["dt"]
+        sim.time, sim.steps, sim.dt = float(meta["time"]), meta["steps"], float(meta["dt"])
         sim.loaded_extra = meta["extra"]
         return sim
 
+    def _checked_state(self, arrays: dict) -> dict:
+        """The arrays of a checkpoint, checked against this Simulation's layout (every state field,
+        its shape, finite values, indices in range); the run's flags are not loaded but reset.
+        Raises ValueError naming the first problem."""
+        cfg, layout = self.config, self.fields.layout
+        n, W = cfg.n, cfg.n_walls
+        flags = ("bad", "deep", "overflow", "team_failed", "in_stale", "barrier_arrivals")
+        out = {}
+        for nm in self.fields.state_names + ["w_on"]:
+            if nm in flags or nm not in layout:
+                continue
+            if nm not in arrays:
+                raise ValueError(f"the field {nm!r} is missing")
+        for nm, a in arrays.items():
+            if nm not in layout or nm in flags:
+                continue
+            dtype, shape = layout[nm]
+            if a.shape != shape or a.dtype.kind not in "fiub":
+                raise ValueError(f"the field {nm!r} has shape {a.shape} ({a.dtype}), not {shape}")
+            if a.dtype.kind == "f" and not np.isfinite(a).all():
+                raise ValueError(f"the field {nm!r} holds non-finite values")
+            out[nm] = a
+        live = np.arange(cfg.slots)[None, :] < out["nb_count"][:, None]
+        if (out["nb_count"] < 0).any() or (out["nb_count"] > cfg.slots).any():
+            raise ValueError("a neighbour count is out of range")
+        j = out["nb_j"][live]
+        rows = np.nonzero(live)[0]
+        if ((j >= n) | (j < -W) | ((j >= 0) & (j <= rows))).any():
+            raise ValueError("a neighbour index is out of range")
+        if cfg.bonds:
+            bl = np.arange(cfg.bond_slots)[None, :] < out["b_count"][:, None]
+            if (out["b_count"] < 0).any() or (out["b_count"] > cfg.bond_slots).any() or \
+                    ((out["b_j"][bl] < 0) | (out["b_j"][bl] >= n)).any():
+                raise ValueError("a bond index is out of range")
+        for nm in ("radius", "mass", "inertia", "inv_mass", "inv_inertia", "compliance"):
+            if nm in out and not (out[nm] > 0).all():
+                raise ValueError(f"the field {nm!r} holds values that are not positive")
+        out.update(self._clear_flags(), overflow=np.zeros(1))
+        return out
+
     # ---------------------------------------------------------------- the protocol
     def run(self, out_dir=None, progress: bool = False, render: bool | None = None,
-            resume: dict | None = None) -> dict:
+            resume: dict | None = None, overwrite: bool = False) -> dict:
         """Run the scene's phases, writing summary.json, history.csv, initial.npz and final.npz to
         out_dir (default outputs/<scene name>), checkpoint.npz now and then, and with render
         (default the scene's [output] render) the movies and stills; returns the summary.
-        resume: `loaded_extra` of a Simulation loaded from a checkpoint.npz, to continue that run."""
+        resume: `loaded_extra` of a Simulation loaded from a checkpoint.npz, to continue that run.
+        overwrite: replace an earlier run in out_dir (else a folder holding one is a SceneError)."""
         from .protocol import run_protocol
 
         return run_protocol(self, Path("outputs") / self.scene.name if out_dir is None else out_dir,
-                            progress=progress, render=render, resume=resume)
+                            progress=progress, render=render, resume=resume, overwrite=overwrite)
