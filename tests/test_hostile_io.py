@@ -232,10 +232,10 @@ def test_compare_errors_are_one_line(scene_file, tmp_path, capsys):
 
 # ------------------------------------------------------------------ refusals come before the folder
 
-def _subprocess_run(args, env_extra):
+def _subprocess_run(args, env_extra, quiet=True):
     env = {**os.environ, "PYTHONPATH": str(ROOT), **env_extra}
-    return subprocess.run([sys.executable, "-m", "taichidem", "run", "--quiet"] + args, env=env,
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run([sys.executable, "-m", "taichidem", "run"] + (["--quiet"] if quiet else []) + args,
+                          env=env, capture_output=True, text=True, timeout=300)
 
 
 @pytest.mark.parametrize("threads", ["0", "100000", "two"])
@@ -256,8 +256,10 @@ def test_the_grid_refusal_comes_before_the_folder(scene_file, tmp_path, capsys):
     assert "grid cells" in _one_line_error(capsys) and not out.exists()
 
 
-def test_the_progress_bar_gives_no_warning(scene_file, tmp_path):
-    r = _subprocess_run([str(scene_file), "--out", str(tmp_path / "o")] + SHORT[1:], {})
+def test_the_progress_bar_gives_no_warning(tmp_path):
+    # the paper's Case1, shortened: its phases' steps overshoot their durations by a fraction of dt
+    r = _subprocess_run([str(ROOT / "scenes" / "case1_spheres.toml"), "--out", str(tmp_path / "o"), "--no-render",
+                         "--set", "phases.0.duration=0.01", "--set", "phases.1.duration=0.01"], {}, quiet=False)
     assert r.returncode == 0, r.stderr
     assert "Warning" not in r.stderr and "clamping" not in r.stderr, r.stderr
 
