@@ -1,6 +1,7 @@
 """`taichidem study accuracy --quick` as a smoke test: the orders of the errors it finds."""
 import csv
 
+import numpy as np
 import pytest
 
 from taichidem import study
@@ -42,10 +43,27 @@ def test_the_paper_secant_scheme_is_hertz_with_two_thirds_the_modulus(rows):
     assert abs(pick(rows, normal="hertz", precision="f64")[0]["impact_force_vs_hertz"]) < 1e-3
 
 
-def test_collapse_reference_is_the_finest_f64_run(rows):
-    ref = pick(rows, normal="hertz", precision="f64")[0]
-    assert ref["collapse_height_error"] == 0 and ref["collapse_position_error_R"] == 0
-    assert max(r["collapse_height_error"] for r in rows) > 0
+def test_collapse_errors_against_an_independent_finest_f64_run(rows):
+    # the sweep's collapse errors, recomputed from runs made here: the finest-dt f64 run of a law
+    # (the reference) and its coarsest; a sweep that took another reference (the f32 run, the
+    # coarsest dt, another law's) or another formula gives other numbers (the collapse is chaotic:
+    # their errors are not small)
+    from taichidem.simulation import init_taichi
+
+    plan = study.QUICK
+    init_taichi("cpu", "f64")
+    coll = study._Collapse(study._collapse_scene("hertz", "euler", "f64", plan["count"]),
+                           study.settle("hertz", plan["count"]), plan["duration"])
+    fine, coarse = (coll.run(f * coll.crit) for f in (min(plan["fractions"]), max(plan["fractions"])))
+    row = pick(rows, normal="hertz", precision="f64")[-1]  # the coarsest dt
+    assert row["dt_fraction"] == max(plan["fractions"])
+    height = abs(coarse["height"] - fine["height"]) / fine["height"]
+    runout = abs(coarse["runout"] - fine["runout"]) / max(abs(fine["runout"]), study.R)
+    position = float(np.sqrt(np.mean(np.sum((coarse["x"] - fine["x"]) ** 2, axis=1)))) / study.R
+    assert position > 1e-3  # the premise: the two runs differ, so the check can tell references apart
+    assert row["collapse_height_error"] == pytest.approx(height, rel=1e-9, abs=1e-15)
+    assert row["collapse_runout_error"] == pytest.approx(runout, rel=1e-9, abs=1e-15)
+    assert row["collapse_position_error_R"] == pytest.approx(position, rel=1e-9)
 
 
 def test_pareto_front():
