@@ -4,6 +4,10 @@ and probe charts of `taichidem compare`. Nothing Taichi here: frames are uint8 (
 from __future__ import annotations
 
 import csv
+import os
+import subprocess
+import tempfile
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -12,26 +16,158 @@ GIF_WIDTH_PX = 480
 # x264's "veryfast" preset: about a third of the default's CPU, which on a 2-core machine the
 # encoder takes from the simulation; the files are as small for these flat-coloured frames
 X264_FAST = ["-preset", "veryfast"]
+X264_CRF = 15  # imageio's quality 7 of 10, what the movies were made with before
 GIF_MAX_FRAMES = 60
+# libx264 refuses a side over 16384 px ("invalid width x height"); the renderer keeps frames far
+# below (render.MAX_SIDE_PX); `compare` stacks two frames, which can pass it
+X264_MAX_SIDE_PX = 16384
 
 
-def mp4_writer(path, fps: float):
-    """An H.264 mp4 writer (imageio-ffmpeg) at fps frames per second of playback."""
-    import imageio.v2 as imageio
+class RenderError(RuntimeError):
+    """Rendering was asked for but cannot run here (no Vulkan), or a movie could not be made. The
+    message is one line with the fix. (taichidem.render re-exports it: the same class.)"""
 
-    return imageio.get_writer(path, fps=fps, codec="libx264", quality=7, pixelformat="yuv420p",
-                              macro_block_size=16, ffmpeg_log_level="error", output_params=X264_FAST)
+
+def _partial(path: Path) -> Path:
+    """Where `path` is written before it is complete (renamed to `path` then): a crash never leaves
+    a truncated file under the final name. The same pattern as protocol.write_atomic's."""
+    return path.with_name(f".{path.name}.tmp")
+
+
+class Mp4Writer:
+    """H.264 mp4 (libx264, yuv420p, `movie_fps` frames per second of playback) through ffmpeg
+    (imageio-ffmpeg's binary), written to a hidden partial file and renamed to `path` by `close()`.
+    ffmpeg's messages are kept, not printed: a movie that cannot be encoded (ffmpeg fails, or an
+    empty file) is a RenderError of one line, never an empty file and exit 0."""
+
+    def __init__(self, path, fps: float):
+        self.path = Path(path)
+        self.tmp = _partial(self.path)
+        self.fps = fps
+        self.size = None
+        self.frames = 0
+        self._p = None
+        self._log = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *exc):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+    def _open(self, w: int, h: int):
+        import imageio_ffmpeg
+
+        self.size = (w, h)
+        fps = Fraction(self.fps).limit_denominator()
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{w}x{h}",
+               "-pix_fmt", "rgb24", "-r", str(fps), "-i", "-", "-an", "-vcodec", "libx264", "-pix_fmt", "yuv420p",
+               "-crf", str(X264_CRF), "-v", "error", *X264_FAST, "-f", "mp4", str(self.tmp)]
+        self._log = tempfile.TemporaryFile()
+        # its own process group: a Ctrl-C in the terminal reaches us (who checkpoint and then close
+        # the movie), not ffmpeg, so the movie is finished up to its last frame
+        self._p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log,
+                                   process_group=0)
+
+    def append_data(self, rgb: np.ndarray):
+        rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
+        h, w = rgb.shape[:2]
+        pad = ((0, (-h) % 16), (0, (-w) % 16), (0, 0))  # a codec's macroblocks: white margins
+        if any(p[1] for p in pad):
+            rgb = np.pad(rgb, pad, constant_values=255)
+            h, w = rgb.shape[:2]
+        if self._p is None:
+            self._open(w, h)
+        elif (w, h) != self.size:
+            self.abort()
+            raise RenderError(f"{self.path}: a frame of {w} x {h} px in a movie of {self.size[0]} x {self.size[1]} px; "
+                              f"fix: give every frame the movie's size")
+        try:
+            self._p.stdin.write(memoryview(rgb).cast("B"))
+        except OSError:  # ffmpeg has stopped (a broken pipe): say why it did
+            self._p.stdin = None
+            self._fail()
+        self.frames += 1
+
+    def _ffmpeg_said(self) -> str:
+        """ffmpeg's first error line (its messages, one line)."""
+        self._log.seek(0)
+        lines = [ln.strip() for ln in self._log.read().decode(errors="replace").splitlines() if ln.strip()]
+        first = next((ln for ln in lines if "invalid" in ln.lower() or "error" in ln.lower()), lines[0] if lines else "")
+        return " ".join(first.split())[:300]
+
+    def _fail(self, why: str = ""):
+        rc = self._stop()
+        said = self._ffmpeg_said() or why or f"exit status {rc}"
+        self._cleanup()
+        w, h = self.size
+        raise RenderError(f"{self.path}: the {w} x {h} px movie could not be encoded (ffmpeg: {said}); fix: keep "
+                          f"each side of the frame <= {X264_MAX_SIDE_PX} px ([output] width_px and view) and free "
+                          f"disk space (the PNG frames, where kept, are under frames/)")
+
+    def _stop(self) -> int:
+        p = self._p
+        if p.stdin is not None:
+            try:
+                p.stdin.close()
+            except OSError:
+                pass
+        return p.wait()
+
+    def _cleanup(self):
+        self._p = None
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        self.tmp.unlink(missing_ok=True)
+
+    def close(self):
+        """Finish the movie and rename it to its name (no frames: no file); a second call does nothing."""
+        if self._p is None:
+            return
+        rc = self._stop()
+        if rc != 0:
+            self._fail(f"exit status {rc}")
+        if not self.tmp.exists() or self.tmp.stat().st_size == 0:
+            self._fail("an empty file")
+        os.replace(self.tmp, self.path)
+        self._cleanup()
+
+    def abort(self):
+        """Stop without a movie (the partial file removed); what was under the final name stays."""
+        if self._p is not None:
+            self._stop()
+            self._cleanup()
+
+
+def mp4_writer(path, fps: float) -> Mp4Writer:
+    """An H.264 mp4 writer at fps frames per second of playback (`append_data`, `close`)."""
+    return Mp4Writer(path, fps)
 
 
 def save_png(path, rgb):
+    """A PNG through a partial file and a rename: a crash leaves the old file or none, never a
+    truncated one (a resumed run re-encodes its movies from the PNG frames)."""
     from PIL import Image
 
-    Image.fromarray(rgb).save(path, compress_level=1)
+    path = Path(path)
+    tmp = _partial(path)
+    try:
+        Image.fromarray(rgb).save(tmp, format="PNG", compress_level=1)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 class FrameSink:
     """One stream of frames to `<name>.mp4` (libx264, `movie_fps` frames per second of playback),
-    optionally `frames/<name>_00000.png`... and a small `<name>.gif` preview."""
+    optionally `frames/<name>_00000.png`... and a small `<name>.gif` preview. Each file is written
+    under a partial name and renamed when complete (the movie at `close()`)."""
 
     def __init__(self, out_dir, name: str, movie_fps: float, keep_frames: bool = True, gif: bool = False,
                  resume: int = 0):
@@ -68,18 +204,29 @@ class FrameSink:
             self._small.append(_shrink(rgb, GIF_WIDTH_PX))
 
     def close(self):
-        self._writer.close()
-        if self.gif and self._small:
-            step = max(1, -(-len(self._small) // GIF_MAX_FRAMES))  # ceil: at most GIF_MAX_FRAMES frames
-            write_gif(self.out / f"{self.name}.gif", self._small[::step] + [self._small[-1]], step / self.fps)
+        """Finish the movie (a RenderError of one line if it cannot be encoded) and the GIF."""
+        try:
+            self._writer.close()
+        finally:
+            if self.gif and self._small:
+                step = max(1, -(-len(self._small) // GIF_MAX_FRAMES))  # ceil: at most GIF_MAX_FRAMES frames
+                write_gif(self.out / f"{self.name}.gif", self._small[::step] + [self._small[-1]], step / self.fps)
+                self._small = []
 
 
 def write_gif(path, frames, seconds_per_frame: float):
     from PIL import Image
 
+    path = Path(path)
+    tmp = _partial(path)
     ims = [Image.fromarray(f).quantize(colors=64, method=Image.Quantize.MEDIANCUT) for f in frames]
-    ims[0].save(path, save_all=True, append_images=ims[1:], duration=int(1000 * seconds_per_frame), loop=0,
-                optimize=True)
+    try:
+        ims[0].save(tmp, format="GIF", save_all=True, append_images=ims[1:], duration=int(1000 * seconds_per_frame),
+                    loop=0, optimize=True)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _shrink(rgb, width):

@@ -18,6 +18,16 @@ stamped on it (Pillow).
 
 GGUI needs Vulkan; on a machine without a GPU, Mesa's lavapipe (Debian mesa-vulkan-drivers)
 provides it. `RenderError` says how to get it when it is missing.
+
+Frame size: each side at most MAX_SIDE_PX and at most MAX_PIXELS in all (`check_frame_size`).
+Measured on lavapipe (Mesa 22.3, llvmpipe 256 bits): it reports maxImageDimension2D =
+maxFramebufferWidth = maxFramebufferHeight = 16384 but does not enforce it: 1280 x 61440 still draws
+(2.7 GB of memory for one frame), 1280 x 65536 and 256 x 131072 abort in Taichi's create_image
+(exit 134), 256 x 300000 segfaults (exit 139), all with no message; 16384 x 16384 draws in 8.6 GB.
+libx264 refuses a side over 16384 px ("invalid width x height"), so between 16384 and the crash the
+movies came out empty. The bounds: half the Vulkan limit a side, and H.264's largest level (6.2:
+139264 macroblocks of 16 x 16 px, e.g. 8192 x 4352) for the pixel count, what players decode; a
+frame at the bound took 2.4 GB and 14 s to draw and write here.
 """
 
 import math
@@ -48,8 +58,12 @@ QUALITATIVE = ((0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84,
 COLOR_MODES = ("layer", "cluster", "speed", "material")
 
 
-class RenderError(RuntimeError):
-    """Rendering was asked for but cannot run here (no Vulkan)."""
+# Rendering was asked for but cannot run here (no Vulkan), or a movie could not be made: defined
+# in media.py (which has no Taichi) so that its movie writer raises the same class
+from .media import RenderError  # noqa: E402,F401
+
+MAX_SIDE_PX = 8192  # each side of a frame (lavapipe's Vulkan limit is 16384, libx264's 16384)
+MAX_PIXELS = 139264 * 256  # 35.7 Mpx: H.264 level 6.2's largest frame (MaxFS, 139264 macroblocks)
 
 
 VULKAN_FIX = ("install Mesa's Vulkan driver (Debian/Ubuntu: apt-get update && apt-get install -y "
@@ -64,6 +78,59 @@ def frame_size(view, width_px: int):
     w = max(16, 16 * round(width_px / 16))
     h = max(16, 16 * round(w * (y1 - y0) / (x1 - x0) / 16))
     return (w, h), ((x0, y0), (x1, y0 + (x1 - x0) * h / w))
+
+
+def size_problem(size) -> str:
+    """What is wrong with a frame of size (w, h) px for the renderer and the movies ('' if nothing)."""
+    w, h = size
+    if w > MAX_SIDE_PX or h > MAX_SIDE_PX:
+        return f"each side must be <= {MAX_SIDE_PX} px"
+    if w * h > MAX_PIXELS:
+        return f"{w * h / 1e6:.1f} Mpx, at most {MAX_PIXELS / 1e6:.1f} Mpx"
+    return ""
+
+
+def largest_width(view) -> int:
+    """The largest width_px (a multiple of 16) whose frame of `view` keeps within the bounds (0 if none)."""
+    w = 16 * (MAX_SIDE_PX // 16)
+    while w >= 16 and size_problem(frame_size(view, w)[0]):
+        w -= 16
+    return max(w, 0)
+
+
+def check_size(view, width_px: int, source: str, default_view: bool = False):
+    """Raise SceneError (one line: source, [output] key, the fix) when the frame that `view` at
+    `width_px` needs is too large to render (see MAX_SIDE_PX, MAX_PIXELS): the height follows the
+    view's aspect, so a tall view at an ordinary width is enough."""
+    from .scene import SceneError
+
+    (w, h), _ = frame_size(view, width_px)
+    problem = size_problem((w, h))
+    if not problem:
+        return
+    (x0, y0), (x1, y1) = view
+    what = "the domain (the default view)" if default_view else "the view"
+    tall = (y1 - y0) / (x1 - x0)
+    shape = f", {tall:.3g} times as tall as wide" if tall > 1.5 else ""
+    at = f"{what}, {x1 - x0:.4g} m x {y1 - y0:.4g} m{shape}, at width_px = {width_px} needs a {w} x {h} px frame"
+    wmax = largest_width(view)
+    if wmax >= 64:  # the least width_px a scene may give
+        key, fix = "[output].width_px", f"set [output] width_px <= {wmax}"
+        if tall > 1.5:
+            fix += ", or give [output] view = [[x0, y0], [x1, y1]], the part of the domain to film, less tall"
+    else:
+        key = "[output].view"
+        fix = (f"give [output] view = [[x0, y0], [x1, y1]], the part of the domain to film, at most "
+               f"{MAX_SIDE_PX // 64} times as tall as wide")
+    raise SceneError(source, key, f"{at}: {problem}", fix)
+
+
+def check_frame_size(scene):
+    """SceneError (one line) when the scene's [output] view (default the domain) and width_px need
+    a frame too large to render. Call it before anything is written (next to check_vulkan)."""
+    o = scene.output
+    view = o.view or (tuple(scene.domain.min), tuple(scene.domain.max))
+    check_size(view, o.width_px, scene.source, default_view=o.view is None)
 
 
 def layer_colors(state, layers: int) -> np.ndarray:
@@ -115,7 +182,10 @@ class Renderer:
             raise ValueError(f"color_by {color_by!r}: use one of {COLOR_MODES}")
         self.sim = sim
         b = sim.bodies
+        default_view = view is None
         view = view or (tuple(sim.scene.domain.min), tuple(sim.scene.domain.max))
+        # before the window: past lavapipe's limits it crashes the process with no message
+        check_size(view, width_px, sim.scene.source, default_view)
         self.size, self.view = frame_size(view, width_px)
         self.color_by = color_by
         self.layers = layers
@@ -520,10 +590,16 @@ class Recorder:
     def close(self):
         """Finish the movies (and the GIF) and free the window; a second call does nothing."""
         t0 = self._clock()
+        error = None
         try:
             for sink in (self.sinks or {}).values():
-                sink.close()
+                try:
+                    sink.close()
+                except RenderError as e:  # the other movies are still finished; the first error told
+                    error = error or e
         finally:
             self.sinks = None
             self.renderer.close()
             self.render_time_s += self._clock() - t0
+        if error is not None:
+            raise error
