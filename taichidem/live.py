@@ -3,6 +3,7 @@ rendered offscreen to files.
 
     from taichidem.live import main
     main(scene)            # in scenes/*.py: --show for a window, else files in outputs/<name>/
+    main(make_scene)       # or a function making it: a scene it cannot make is a one-line error
 
 Keys in the window: space pauses and resumes, w removes the side walls (the walls a phase of the
 scene removes), s saves the frame as PNG, k toggles the contact skeleton, Esc quits.
@@ -10,6 +11,7 @@ scene removes), s saves the frame as PNG, k toggles the contact skeleton, Esc qu
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 from dataclasses import dataclass
@@ -110,26 +112,77 @@ def run_live(sim, out_dir, frame_interval_s: float | None = None, max_time_s: fl
         r.close()
 
 
-def main(scene, argv=None) -> int:
-    """Entry point of a scene script: `python scenes/NAME.py [--show | --no-show] [--out DIR]`."""
-    from .render import RenderError
+def capped(scene, duration_s: float):
+    """The scene with each phase (or, without phases, the run) at most duration_s long: a quick look
+    at a scene script's own geometry."""
+    from .scene import Scene
+
+    d = copy.deepcopy(scene.raw)
+    if d.get("phases"):
+        for ph in d["phases"]:
+            ph["duration"] = min(float(ph.get("duration", 1.0)), duration_s)
+    else:
+        sim = d.setdefault("simulation", {})
+        sim["duration"] = min(float(sim.get("duration", 1.0)), duration_s)
+    return Scene.from_dict(d, source=scene.source)
+
+
+def main(scene, argv=None, parents=()) -> int:
+    """Entry point of a scene script:
+    `python scenes/NAME.py [--show | --no-show] [--out DIR] [--overwrite] [--duration S]`.
+
+    scene: a Scene, or a function of no arguments that makes one (called here, so that a scene it
+    cannot make is the same one-line error as on the command line). parents: the script's own
+    argparse parsers (add_help=False), so that --help lists their options too. Errors are one line
+    on stderr, no traceback: bad input (a scene, a folder, no Vulkan) exits 2, a run that blew up 1,
+    Ctrl-C (a checkpoint written) 128 + the signal."""
+    from .protocol import Interrupted
+    from .render import RenderError, check_frame_size
+    from .scene import SceneError
     from .simulation import ArchError, Simulation
 
-    p = argparse.ArgumentParser(description=f"run the scene {scene.name!r}")
+    name = getattr(scene, "name", None) or Path(sys.argv[0]).stem
+    p = argparse.ArgumentParser(description=f"run the scene {name!r}", parents=list(parents))
     p.add_argument("--show", action=argparse.BooleanOptionalAction, default=None,
                    help="a live window (default: when there is a display); --no-show renders to files")
-    p.add_argument("--out", default=str(Path("outputs") / scene.name), help="output folder")
+    p.add_argument("--out", default=None, help="output folder (default outputs/<scene name>)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier run in the output folder")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="cap each phase at S s of simulated time (a quick look)")
     p.add_argument("--arch", default="cpu", choices=["cpu", "gpu", "cuda", "vulkan"])
     args = p.parse_args(argv)
     try:
+        if callable(scene):
+            scene = scene()
+        name = scene.name
+        if args.duration is not None:
+            if not args.duration > 0:
+                raise SceneError("--duration", str(args.duration), "must be > 0 s", "e.g. --duration 0.05")
+            scene = capped(scene, args.duration)
+        out = args.out or str(Path("outputs") / scene.name)
+        check_frame_size(scene)  # before anything is made or written
         sim = Simulation(scene, arch=args.arch)
         if args.show or (args.show is None and has_display()):
-            run_live(sim, args.out)
+            run_live(sim, out)
         else:
-            s = sim.run(args.out, progress=True, render=True)
+            s = sim.run(out, progress=True, render=True, overwrite=args.overwrite)
             print(f"{s['frames']} frames, render {s['render_time_s']:.1f} s of {s['wall_time_s']:.1f} s; "
-                  f"outputs in {args.out}/")
-    except (RenderError, ArchError) as e:
-        print(f"{scene.name}: error: {e}", file=sys.stderr)
+                  f"outputs in {out}/")
+    except (SceneError, RenderError, ArchError) as e:
+        print(f"{name}: error: {e}", file=sys.stderr)
         return 2
+    except FloatingPointError as e:  # the run blew up: where, no traceback (as the CLI)
+        print(f"{name}: error: {e}", file=sys.stderr)
+        return 1
+    except Interrupted as e:  # Ctrl-C, SIGTERM, SIGHUP: a checkpoint was written
+        print(f"{name}: {e}", file=sys.stderr)
+        return 128 + e.signum
+    except OSError as e:  # a full disk, a folder made read-only mid-run
+        where = f" {e.filename}" if e.filename else ""
+        print(f"{name}: error: cannot write{where} ({e.strerror or e}); fix: free disk space or give a writable "
+              f"--out; files already written are kept", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
     return 0

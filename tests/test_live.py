@@ -1,5 +1,6 @@
 """Scene scripts: the key handling of the live window, the window itself under a virtual display
-(Xvfb + xdotool, where installed), and the headless path rendering to files."""
+(Xvfb + xdotool: skipped where they are missing, a failure where TAICHIDEM_REQUIRE_RENDER is set,
+as on CI), the headless path rendering to files, and every script in scenes/ run as it ships."""
 import os
 import shutil
 import subprocess
@@ -35,8 +36,22 @@ def test_handle_key_pause_walls_skeleton_save_quit():
     assert live.handle_key("Escape", sim, state, None) == "quit" and state.quit
 
 
-@pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")), reason="needs Xvfb and xdotool")
-def test_live_window_answers_keys(tmp_path, vulkan):
+SCRIPTS = sorted((ROOT / "scenes").glob("*.py"))
+
+
+@pytest.fixture
+def x_display_tools():
+    """Xvfb and xdotool for the live-window test: skip without them, unless TAICHIDEM_REQUIRE_RENDER
+    is set (as .ci/run does), where their absence is a failure (as conftest's `vulkan` for Vulkan)."""
+    missing = [tool for tool in ("Xvfb", "xdotool") if not shutil.which(tool)]
+    if missing:
+        if os.environ.get("TAICHIDEM_REQUIRE_RENDER"):
+            pytest.fail(f"{' and '.join(missing)} missing but TAICHIDEM_REQUIRE_RENDER is set "
+                        f"(apt-get install xvfb xdotool)")
+        pytest.skip(f"needs {' and '.join(missing)} (apt-get install xvfb xdotool); the live-window test skipped")
+
+
+def test_live_window_answers_keys(tmp_path, vulkan, x_display_tools):
     display = ":87"
     xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x800x24"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -78,3 +93,55 @@ def test_scene_script_headless_renders_files(tmp_path, vulkan):
     assert p.returncode == 0, p.stderr[-2000:]
     for name in ("collapse.mp4", "skeleton.mp4", "initial.png", "final.png", "skeleton.png", "summary.json"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def no_display_env():
+    return {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+
+
+def test_there_are_scene_scripts():
+    assert ROOT / "scenes" / "small_collapse.py" in SCRIPTS
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
+def test_each_scene_script_runs_with_its_defaults(script, tmp_path, vulkan):
+    # as the README runs it (its default geometry: small_collapse's 150 clusters, which its pour
+    # region once could not hold), but each phase cut to 5 ms
+    p = subprocess.run([sys.executable, str(script), "--no-show", "--duration", "0.005", "--out", str(tmp_path)],
+                       env=no_display_env(), capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert (tmp_path / "summary.json").stat().st_size > 0 and (tmp_path / "collapse.mp4").stat().st_size > 0
+
+
+def test_small_collapse_default_pour_region_holds_its_count():
+    for kind, count in (("clusters", 150), ("spheres", 150), ("clusters", 400)):
+        b = td.builder.build(make_scene(kind, count))  # a region that cannot hold them raises
+        assert (b.n if kind == "spheres" else len(set(b.cluster.tolist()))) == (3 * count if kind == "spheres" else count)
+
+
+def test_scene_script_error_is_one_line_exit_2(tmp_path):
+    # a scene the script cannot make (no grains), and a bad option value: one line each, no traceback
+    for args in (["--count", "0"], ["--duration", "-1"]):
+        p = subprocess.run([sys.executable, str(ROOT / "scenes" / "small_collapse.py"), "--no-show", *args, "--out",
+                            str(tmp_path / "out")], env=no_display_env(), capture_output=True, text=True, timeout=300)
+        lines = [ln for ln in p.stderr.splitlines() if ln.strip() and not ln.startswith("[Taichi]")]
+        assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr[-2000:]
+        assert lines[0].startswith("small_collapse") and "error:" in lines[0] and "fix:" in lines[0]
+        assert not (tmp_path / "out").exists()
+
+
+def test_scene_script_help_lists_its_own_options():
+    p = subprocess.run([sys.executable, str(ROOT / "scenes" / "small_collapse.py"), "--help"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0 and "--kind" in p.stdout and "--count" in p.stdout and "--duration" in p.stdout
+
+
+def test_scene_script_second_run_needs_overwrite(tmp_path, vulkan):
+    cmd = [sys.executable, str(ROOT / "scenes" / "small_collapse.py"), "--count", "4", "--no-show", "--duration",
+           "0.002", "--out", str(tmp_path)]
+    assert subprocess.run(cmd, env=no_display_env(), capture_output=True, timeout=600).returncode == 0
+    p = subprocess.run(cmd, env=no_display_env(), capture_output=True, text=True, timeout=600)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip() and not ln.startswith("[Taichi]")]
+    assert p.returncode == 2 and len(lines) == 1 and "--overwrite" in lines[0], p.stderr[-2000:]
+    p = subprocess.run(cmd + ["--overwrite"], env=no_display_env(), capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
