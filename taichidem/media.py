@@ -19,8 +19,11 @@ X264_FAST = ["-preset", "veryfast"]
 X264_CRF = 15  # imageio's quality 7 of 10, what the movies were made with before
 GIF_MAX_FRAMES = 60
 # libx264 refuses a side over 16384 px ("invalid width x height"); the renderer keeps frames far
-# below (render.MAX_SIDE_PX); `compare` stacks two frames, which can pass it
+# below (render.MAX_SIDE_PX); `compare` stacks two frames, which it shrinks to fit (`fit_movie`)
 X264_MAX_SIDE_PX = 16384
+# H.264's largest level (6.2) holds 139264 macroblocks of 16 x 16 px a frame (8192 x 4352): what
+# players decode; the renderer's pixel bound (render.MAX_PIXELS), and the stacked movies'
+H264_MAX_PIXELS = 139264 * 256
 
 
 class RenderError(RuntimeError):
@@ -275,6 +278,19 @@ def stack_images(paths, labels, out_path):
     save_png(out_path, stack([np.asarray(Image.open(p).convert("RGB")) for p in paths], labels))
 
 
+def fit_movie(rgb) -> np.ndarray:
+    """rgb, shrunk (if need be) to a movie frame: each side <= X264_MAX_SIDE_PX / 2 and at most
+    H264_MAX_PIXELS, both sides multiples of 16 (two tall frames stacked would not encode)."""
+    from PIL import Image
+
+    h, w = rgb.shape[:2]
+    scale = min(1.0, X264_MAX_SIDE_PX / 2 / max(w, h), (H264_MAX_PIXELS / (w * h)) ** 0.5)
+    if scale >= 1.0:
+        return rgb
+    size = (max(16, 16 * int(w * scale / 16)), max(16, 16 * int(h * scale / 16)))
+    return np.asarray(Image.fromarray(rgb).resize(size, Image.BILINEAR, reducing_gap=2.0))
+
+
 def stack_movies(paths, labels, out_path, fps: float, gif_path=None):
     """One movie of several, frame by frame; a shorter one holds its last frame. gif_path: also a
     small GIF preview."""
@@ -284,7 +300,7 @@ def stack_movies(paths, labels, out_path, fps: float, gif_path=None):
     small = []
     with mp4_writer(out_path, fps) as w:
         for k in range(n):
-            frame = stack([m[min(k, len(m) - 1)] for m in movies], labels)
+            frame = fit_movie(stack([m[min(k, len(m) - 1)] for m in movies], labels))
             w.append_data(frame)
             if gif_path is not None and (k % step == 0 or k == n - 1):
                 small.append(_shrink(frame, 2 * GIF_WIDTH_PX))

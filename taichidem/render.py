@@ -60,10 +60,10 @@ COLOR_MODES = ("layer", "cluster", "speed", "material")
 
 # Rendering was asked for but cannot run here (no Vulkan), or a movie could not be made: defined
 # in media.py (which has no Taichi) so that its movie writer raises the same class
-from .media import RenderError  # noqa: E402,F401
+from .media import H264_MAX_PIXELS, RenderError  # noqa: E402,F401
 
 MAX_SIDE_PX = 8192  # each side of a frame (lavapipe's Vulkan limit is 16384, libx264's 16384)
-MAX_PIXELS = 139264 * 256  # 35.7 Mpx: H.264 level 6.2's largest frame (MaxFS, 139264 macroblocks)
+MAX_PIXELS = H264_MAX_PIXELS  # 35.7 Mpx: H.264 level 6.2's largest frame (MaxFS, 139264 macroblocks)
 
 
 VULKAN_FIX = ("install Mesa's Vulkan driver (Debian/Ubuntu: apt-get update && apt-get install -y "

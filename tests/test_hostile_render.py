@@ -153,6 +153,21 @@ def test_an_interrupted_movie_keeps_the_old_file(tmp_path):
     assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["m.mp4"]
 
 
+def test_compare_stacks_two_tall_movies_into_one_that_encodes(tmp_path):
+    # two runs' movies 8208 px tall: stacked, 16468 px, past what libx264 takes; shrunk to fit
+    paths = []
+    for k in range(2):
+        paths.append(tmp_path / f"{k}.mp4")
+        with media.mp4_writer(paths[-1], 25.0) as w:
+            for f in frames(2, w=64, h=8208):
+                w.append_data(f)
+    n = media.stack_movies(paths, ["a", "b"], tmp_path / "both.mp4", 25.0)
+    got = media.read_movie(tmp_path / "both.mp4")
+    assert n == 2 and len(got) == 2
+    h, w = got[0].shape[:2]
+    assert h <= 8192 and h % 16 == 0 and w % 16 == 0 and h > 4000
+
+
 def test_png_and_gif_leave_no_partial_files(tmp_path):
     from PIL import Image
 
