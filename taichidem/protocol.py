@@ -228,9 +228,10 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
     out = Path(out_dir) if out_dir is not None else None
     render = scene.output.render if render is None else render
     if render:
-        from .render import check_vulkan
+        from .render import check_frame_size, check_vulkan
 
         check_vulkan()  # before anything is written
+        check_frame_size(scene)
     state = resume.get("protocol") if resume else None
     if out is not None:
         if state is None:

@@ -209,9 +209,6 @@ def test_cli_tall_domain_is_one_line_exit_2_with_no_movies(tmp_path, vulkan):
     assert not list(out.glob("*.mp4")) and not list(out.glob("*.png"))
 
 
-@pytest.mark.xfail(strict=True, reason="needs render.check_frame_size(scene) called in protocol.run_protocol next to "
-                   "check_vulkan() (and in cli.cmd_run before the folder is made); today the Renderer refuses "
-                   "the frame after the output folder and its run.json are made. Remove this mark then.")
 def test_cli_tall_domain_writes_nothing(tmp_path, vulkan):
     sc = tmp_path / "tall.toml"
     sc.write_text(TALL_TOML)
