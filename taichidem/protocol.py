@@ -142,9 +142,12 @@ def write_atomic(path, data):
 
 
 def run_files(out) -> list:
-    """The files of an earlier run in folder `out` (RUN_FILES that exist)."""
+    """The files of an earlier run in folder `out`: RUN_FILES that exist, and the temporary
+    `.NAME.tmp` files a killed run can leave (outputs are written through them)."""
     out = Path(out)
-    return [nm for nm in RUN_FILES if (out / nm).exists()] if out.is_dir() else []
+    if not out.is_dir():
+        return []
+    return [nm for nm in RUN_FILES if (out / nm).exists()] + sorted(p.name for p in out.glob(".*.tmp"))
 
 
 def prepare_folder(out, scene, overwrite: bool = False):
