@@ -6,7 +6,9 @@ depend only on the built bodies.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -50,73 +52,195 @@ class Bodies:
     wall_point: np.ndarray  # (W, 2) m
     wall_normal: np.ndarray  # (W, 2) unit
     wall_names: tuple
+    # where the particles come from: (scene key, first, end) for the [[particles]] and each generator
+    origins: tuple = ()
 
     @property
     def n(self) -> int:
         return len(self.radius)
 
+    def origin(self, i: int, key: str = "") -> str:
+        """The scene entry particle i comes from: particles[k] or generators[g] (with .key appended)."""
+        for what, start, stop in self.origins:
+            if start <= i < stop:
+                entry = f"particles[{i - start}]" if what == "particles" else what
+                return f"{entry}.{key}" if key else entry
+        return f"particle {i}"
+
 
 def build(scene: Scene) -> Bodies:
-    """Make the bodies of a scene: explicit particles first, then each generator in order."""
+    """Make the bodies of a scene: explicit particles first, then each generator in order. A scene
+    whose run would not fit in memory is refused first, from its counts (`check_memory`)."""
+    check_memory(scene)
     rng = np.random.default_rng(scene.simulation.seed)
-    xs, vs, rs, mats, clus, phis = [], [], [], [], [], []
-    next_cluster = 0
+    P = scene.particles
     explicit_ids = {}
-    for p in scene.particles:
-        xs.append((p.x, p.y)); vs.append((p.vx, p.vy)); rs.append(p.radius)
-        mats.append(scene.material_index(p.material)); phis.append(0.0)
+    clus = []
+    for p in P:
         if p.cluster >= 0:
             explicit_ids.setdefault(p.cluster, len(explicit_ids))
             clus.append(explicit_ids[p.cluster])
         else:
             clus.append(-1)
     next_cluster = len(explicit_ids)
-    omegas = [p.omega for p in scene.particles]
+    xs = [np.array([(p.x, p.y) for p in P], dtype=np.float64).reshape(-1, 2)]
+    vs = [np.array([(p.vx, p.vy) for p in P], dtype=np.float64).reshape(-1, 2)]
+    rs = [np.array([p.radius for p in P], dtype=np.float64)]
+    omegas = [np.array([p.omega for p in P], dtype=np.float64)]
+    phis = [np.zeros(len(P))]
+    mats = [np.array([scene.material_index(p.material) for p in P], dtype=np.int32)]
+    clus = [np.array(clus, dtype=np.int32)]
+    origins = [("particles", 0, len(P))]
     for k, g in enumerate(scene.generators):
         gx, gv, gr, gc, gphi = _pour(g, rng, scene.source, f"generators[{k}]", next_cluster)
-        xs += list(map(tuple, gx)); vs += list(map(tuple, gv)); rs += list(gr)
-        clus += list(gc); phis += list(gphi); omegas += [0.0] * len(gr)
-        mats += [scene.material_index(g.material)] * len(gr)
+        xs.append(gx); vs.append(gv); rs.append(gr); clus.append(gc); phis.append(gphi)
+        omegas.append(np.zeros(len(gr))); mats.append(np.full(len(gr), scene.material_index(g.material), np.int32))
+        origins.append((f"generators[{k}]", origins[-1][2], origins[-1][2] + len(gr)))
         if len(gc) and gc.max() >= 0:
             next_cluster = int(gc.max()) + 1
 
-    x = np.array(xs, dtype=np.float64).reshape(-1, 2)
-    radius = np.array(rs, dtype=np.float64)
-    material = np.array(mats, dtype=np.int32)
+    x = np.concatenate(xs)
+    radius = np.concatenate(rs)
+    material = np.concatenate(mats)
     dens = np.array([m.density for m in scene.materials])[material]
     E = np.array([m.young_modulus for m in scene.materials])[material]
     nu = np.array([m.poisson_ratio for m in scene.materials])[material]
-    # Mass of a sphere (the paper's 0.064 g at R = 2 mm is a sphere of about 1910 kg/m^3).
-    mass = 4.0 / 3.0 * math.pi * radius**3 * dens
-    inertia = (0.4 if scene.simulation.inertia == "sphere" else 0.5) * mass * radius**2
-    cluster = np.array(clus, dtype=np.int32)
-    bonds, lengths = _bonds(x, radius, cluster)
-    if scene.walls:
-        wp = np.array([w.point for w in scene.walls], dtype=np.float64)
-        wn = np.array([w.normal for w in scene.walls], dtype=np.float64)
-        wn /= np.linalg.norm(wn, axis=1, keepdims=True)
-    else:
-        wp = np.zeros((0, 2)); wn = np.zeros((0, 2))
+    with np.errstate(all="ignore"):  # hostile extremes go to 0 or inf here; `validate` refuses them
+        # Mass of a sphere (the paper's 0.064 g at R = 2 mm is a sphere of about 1910 kg/m^3).
+        mass = 4.0 / 3.0 * math.pi * radius**3 * dens
+        inertia = (0.4 if scene.simulation.inertia == "sphere" else 0.5) * mass * radius**2
+        compliance = (1 - nu**2) / E
+    cluster = np.concatenate(clus)
+    try:
+        bonds, lengths = _bonds(x, radius, cluster)
+    except _Crowded as e:
+        raise SceneError(scene.source, e.where(origins), e.problem(), "start the particles apart") from None
     return Bodies(
-        x=x, v=np.array(vs, dtype=np.float64).reshape(-1, 2), omega=np.array(omegas, dtype=np.float64),
-        phi=np.array(phis, dtype=np.float64), radius=radius, mass=mass, inertia=inertia,
-        material=material, compliance=(1 - nu**2) / E, shear_ratio=2 * (1 - nu) / (2 - nu),
-        cluster=cluster, bonds=bonds, bond_length=lengths,
-        wall_point=wp, wall_normal=wn, wall_names=tuple(w.name for w in scene.walls))
+        x=x, v=np.concatenate(vs), omega=np.concatenate(omegas), phi=np.concatenate(phis), radius=radius,
+        mass=mass, inertia=inertia, material=material, compliance=compliance, shear_ratio=2 * (1 - nu) / (2 - nu),
+        cluster=cluster, bonds=bonds, bond_length=lengths, wall_point=_wall_points(scene),
+        wall_normal=unit_normals([w.normal for w in scene.walls]), wall_names=tuple(w.name for w in scene.walls),
+        origins=tuple(origins))
+
+
+def _wall_points(scene: Scene) -> np.ndarray:
+    return np.array([w.point for w in scene.walls], dtype=np.float64).reshape(-1, 2)
+
+
+def unit_normals(normals) -> np.ndarray:
+    """Rows scaled to length 1 without overflow or underflow: first by a power of two that brings the
+    largest component to [0.5, 1) (exact, so an ordinary normal gives the same bits as dividing by
+    its norm directly), then by the norm. [1e308, 1e308] is [0.7071, 0.7071]."""
+    n = np.array(normals, dtype=np.float64).reshape(-1, 2)
+    if len(n):
+        _, e = np.frexp(np.max(np.abs(n), axis=1, keepdims=True))
+        n = np.ldexp(n, -e)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return n
 
 
 def _bonds(x, radius, cluster, tol=1e-6):
-    """Bond every pair of members of one cluster whose surfaces touch (gap <= tol * (R_i + R_j))."""
-    pairs, lengths = [], []
-    for c in np.unique(cluster[cluster >= 0]):
-        ids = np.flatnonzero(cluster == c)
-        for a in range(len(ids)):
-            for b in range(a + 1, len(ids)):
-                i, j = ids[a], ids[b]
-                d = float(np.linalg.norm(x[j] - x[i]))
-                if d <= (radius[i] + radius[j]) * (1 + tol):
-                    pairs.append((i, j)); lengths.append(d)
-    return np.array(pairs, dtype=np.int32).reshape(-1, 2), np.array(lengths, dtype=np.float64)
+    """Bond every pair of members of one cluster whose surfaces touch (gap <= tol * (R_i + R_j)), in
+    the order of the cluster id, then i, then j (i < j). Linear in the particles: the touching pairs
+    come from a cell grid (`touching_pairs`), the lengths are computed as np.linalg.norm(x[j] - x[i])."""
+    members = np.flatnonzero(cluster >= 0)
+    a, b, d = touching_pairs(x[members], radius[members], tol)
+    i, j = members[a], members[b]
+    same = cluster[i] == cluster[j]
+    i, j, d = i[same], j[same], d[same]
+    order = np.lexsort((j, i, cluster[i]))
+    pairs = np.stack([i[order], j[order]], axis=1) if len(order) else np.zeros((0, 2))
+    return pairs.astype(np.int32).reshape(-1, 2), d[order].astype(np.float64)
+
+
+class _Crowded(Exception):
+    """Far more particles share the cells of the touching-pairs grid than non-overlapping disks can:
+    a pile of coincident particles (the pairs would not fit in memory)."""
+
+    def __init__(self, i, j, count, cell):
+        self.i, self.j, self.count, self.cell = int(i), int(j), int(count), cell
+
+    def where(self, origins) -> str:
+        for what, start, stop in origins:
+            if start <= self.j < stop:
+                return f"particles[{self.j - start}]" if what == "particles" else f"{what}.region"
+        return "particles"
+
+    def problem(self) -> str:
+        return (f"{self.count} particles crowd into one cell of {self.cell:.3g} m (particles {self.i} and "
+                f"{self.j} among them): coincident or nearly")
+
+
+PAIR_CHUNK = 1 << 22  # candidate pairs examined at a time (bounds the temporary arrays)
+CROWD_PAIRS = 1000  # candidate pairs per particle beyond which a scene is refused as crowded
+
+
+def _cell_coordinates(q: np.ndarray) -> np.ndarray:
+    """Float cell coordinates (any size) as small integers that keep adjacency: neighbouring cells
+    stay 1 apart, any larger gap becomes 2."""
+    u, inv = np.unique(q, return_inverse=True)
+    step = np.where(np.diff(u) == 1, 1, 2)
+    return np.concatenate([[0], np.cumsum(step)]).astype(np.int64)[inv.reshape(-1)]
+
+
+def touching_pairs(x, radius, tol=0.0):
+    """Every pair a < b whose centres are at most (R_a + R_b)(1 + tol) apart, with the distance
+    computed as np.linalg.norm(x[b] - x[a]) does (x.dot(x): the same bits), in O(N): particles
+    sorted into cells of 2 R_max (1 + tol), each compared with its own and 4 neighbouring cells.
+    Returns (a, b, d). Raises _Crowded for a pile of far more than CROWD_PAIRS candidates a particle."""
+    n = len(radius)
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    if n < 2:
+        return empty
+    h = 2.0 * float(radius.max()) * (1 + tol) * (1 + 1e-9)
+    with np.errstate(all="ignore"):
+        q = np.floor((x - x.min(axis=0)) / h)
+    cx = _cell_coordinates(q[:, 0])
+    cy = _cell_coordinates(q[:, 1]) + 1  # from 1: the neighbour (cx + 1, cy - 1) never wraps
+    ny = int(cy.max()) + 2
+    key = cx * ny + cy
+    order = np.argsort(key, kind="stable")
+    cells, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    cell_of = np.repeat(np.arange(len(cells)), count)  # the cell of each sorted position
+    spans = []  # (first, end) of each sorted particle's partners, per neighbouring cell
+    spans.append((np.arange(n) + 1, (start + count)[cell_of]))  # the later members of its own cell
+    for dx, dy in ((1, -1), (1, 0), (1, 1), (0, 1)):
+        nb = cells + dx * ny + dy
+        pos = np.minimum(np.searchsorted(cells, nb), len(cells) - 1)
+        found = cells[pos] == nb
+        first = np.where(found, start[pos], 0)
+        spans.append((first[cell_of], (first + np.where(found, count[pos], 0))[cell_of]))
+    total = sum(int(np.sum(end - first)) for first, end in spans)
+    if total > CROWD_PAIRS * n + 10 * PAIR_CHUNK:
+        c = int(np.argmax(count))
+        raise _Crowded(*np.sort(order[start[c]:start[c] + 2]), count[c], h)
+    out = []
+    for first, end in spans:
+        cnt = end - first
+        csum = np.cumsum(cnt)
+        p0 = 0
+        while p0 < n:
+            base = int(csum[p0 - 1]) if p0 else 0
+            p1 = min(n, max(p0 + 1, int(np.searchsorted(csum, base + PAIR_CHUNK, side="right"))))
+            c = cnt[p0:p1]
+            if int(c.sum()):
+                rep = np.repeat(np.arange(p0, p1), c)
+                partner = first[rep] + (np.arange(len(rep)) - np.repeat(np.cumsum(c) - c, c))
+                a, b = order[rep], order[partner]
+                a, b = np.minimum(a, b), np.maximum(a, b)
+                cut = (radius[a] + radius[b]) * (1 + tol)
+                diff = x[b] - x[a]
+                with np.errstate(all="ignore"):
+                    near = np.einsum("ij,ij->i", diff, diff) <= cut * cut * (1 + 1e-9)  # a superset
+                a, b, cut, diff = a[near], b[near], cut[near], diff[near]
+                # the exact distance: a stacked matmul calls the same dot product as np.linalg.norm
+                d = np.sqrt(np.matmul(diff[:, None, :], diff[:, :, None])[:, 0, 0])
+                keep = d <= cut
+                out.append((a[keep], b[keep], d[keep]))
+            p0 = p1
+    if not out:
+        return empty
+    return tuple(np.concatenate(parts) for parts in zip(*out))
 
 
 def _pour(g, rng, source, where, first_cluster):
@@ -130,33 +254,123 @@ def _pour(g, rng, source, where, first_cluster):
     bound = max(float(np.linalg.norm(s, axis=1).max()) for s in shapes) * R + R
     pitch = 2 * bound * g.spacing
     (x0, y0), (x1, y1) = g.region
-    cols = int((x1 - x0) // pitch)
-    rows = int((y1 - y0) // pitch)
+
+    def fit(length):  # lattice columns (rows) in a length; at most count (more change nothing), inf/nan too
+        q = length // pitch
+        return int(q) if q < g.count else g.count
+
+    cols = fit(x1 - x0)
+    rows = fit(y1 - y0)
     if cols < 1 or cols * rows < g.count:
         need = math.ceil(g.count / max(cols, 1)) * pitch
         raise SceneError(source, f"{where}.region", f"holds {max(cols, 0) * max(rows, 0)} grains at pitch "
                          f"{pitch:.4g} m, {g.count} asked", f"make it at least {pitch:.4g} m wide and "
                          f"{need:.4g} m tall, or lower count")
     free = pitch / 2 - bound
-    xs, rs, cl, phis = [], [], [], []
-    for k in range(g.count):
-        r, c = divmod(k, cols)
-        centre = np.array([x0 + (c + 0.5) * pitch, y0 + (r + 0.5) * pitch])
-        centre += rng.uniform(-1, 1, 2) * g.jitter * free
-        if g.kind == "spheres":
-            xs.append(centre); rs.append(R); cl.append(-1); phis.append(0.0)
-            continue
-        shape = shapes[rng.integers(len(shapes))]
-        theta = rng.uniform(0, 2 * math.pi)
-        rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
-        for off in shape:
-            xs.append(centre + rot @ off * R); rs.append(R); cl.append(first_cluster + k); phis.append(theta)
-    xs = np.array(xs)
+    # Vectorised, with the same random draws in the same order and the same arithmetic as the loop
+    # it replaced (tests/test_hostile_scene.py keeps that loop and compares bit for bit):
+    #   for k: centre = lattice point k + rng.uniform(-1, 1, 2) * jitter * free
+    #          (clusters) shape = shapes[rng.integers(len(shapes))]; theta = rng.uniform(0, 2 pi)
+    #          members: centre + rot(theta) @ offset * R
+    r, c = np.divmod(np.arange(g.count), cols)
+    centres = np.empty((g.count, 2))
+    centres[:, 0] = x0 + (c + 0.5) * pitch
+    centres[:, 1] = y0 + (r + 0.5) * pitch
+    if g.kind == "spheres":
+        centres += rng.uniform(-1, 1, (g.count, 2)) * g.jitter * free
+        xs, cl, phis = centres, np.full(g.count, -1, dtype=np.int32), np.zeros(g.count)
+    else:
+        u, pick, theta = _cluster_draws(rng, g.count, len(shapes))
+        centres += u * g.jitter * free
+        members = np.array([len(s) for s in shapes])[pick]
+        first = np.cumsum(members) - members
+        xs = np.empty((int(members.sum()), 2))
+        cos = np.fromiter(map(math.cos, theta), dtype=np.float64, count=g.count)
+        sin = np.fromiter(map(math.sin, theta), dtype=np.float64, count=g.count)
+        rot = np.empty((g.count, 2, 2))
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = cos, -sin, sin, cos
+        for s, shape in enumerate(shapes):
+            sel = np.flatnonzero(pick == s)
+            for m, off in enumerate(shape):
+                # (K, 2, 2) @ (2,) calls the same matrix-vector product per cluster as rot @ off did
+                xs[first[sel] + m] = centres[sel] + rot[sel] @ off * R
+        cl = np.repeat(first_cluster + np.arange(g.count), members).astype(np.int32)
+        phis = np.repeat(theta, members)
     v = rng.normal(0, 1, xs.shape) * g.speed if g.speed > 0 else np.zeros_like(xs)
     if g.kind == "clusters" and g.speed > 0:  # one velocity per cluster, so bonds start unstressed
-        cl_arr = np.array(cl)
-        v = v[np.searchsorted(cl_arr, cl_arr)]
-    return xs, v, np.array(rs), np.array(cl, dtype=np.int32), np.array(phis)
+        v = v[np.searchsorted(cl, cl)]
+    return xs, v, np.full(len(xs), R), cl, phis
+
+
+_TWO_PI = 2 * math.pi
+_DRAW_CHUNK = 1 << 20  # clusters whose draws are emulated at a time
+
+
+def _cluster_draws(rng, count: int, n_shapes: int):
+    """The draws of `count` iterations of (u = rng.uniform(-1, 1, 2), k = rng.integers(n_shapes),
+    theta = rng.uniform(0, 2 pi)), as arrays, bit for bit, leaving rng as the loop would.
+
+    For numpy's PCG64 (default_rng's) the draws are computed from its raw 64-bit outputs:
+    a double is (raw >> 11) 2^-53 (uniform: low + (high - low) double); integers(n) takes a 32-bit
+    draw, the low half of a new raw with its high half kept for the next one, and maps it by
+    Lemire's multiply-shift, redrawing when the low 32 bits of u32 n fall below (2^32 - n) mod n
+    (u32 = 0 for n = 3 or 5, never for n = 2 or 4): that rare redraw is left to the generator itself.
+    Any other generator runs the loop."""
+    u = np.empty((count, 2)); pick = np.zeros(count, dtype=np.int64); theta = np.empty(count)
+    bg = rng.bit_generator
+    if type(bg) is not np.random.PCG64:
+        for k in range(count):
+            u[k] = rng.uniform(-1, 1, 2); pick[k] = rng.integers(n_shapes); theta[k] = rng.uniform(0, _TWO_PI)
+        return u, pick, theta
+    n = np.uint64(n_shapes)
+    threshold = np.uint64((2**32 - n_shapes) % n_shapes) if n_shapes > 1 else None
+    lo32, sh11, sh32 = np.uint64(0xFFFFFFFF), np.uint64(11), np.uint64(32)
+    k = 0
+    while k < count:
+        m = min(_DRAW_CHUNK, count - k)
+        state = bg.state
+        has, buf = int(state["has_uint32"]), int(state["uinteger"])
+        # a new raw for the 32-bit draw where no half is kept (integers(1) draws nothing)
+        new = (np.arange(m) + has) % 2 == 0 if n_shapes > 1 else np.zeros(m, dtype=bool)
+        per = 3 + new
+        at = np.cumsum(per) - per
+        peek = np.random.PCG64()
+        peek.state = state
+        raw = peek.random_raw(int(per.sum()))
+
+        def double(r):
+            return (r >> sh11) * (1.0 / 9007199254740992.0)
+
+        uu = np.stack([-1.0 + 2.0 * double(raw[at]), -1.0 + 2.0 * double(raw[at + 1])], axis=1)
+        tt = 0.0 + _TWO_PI * double(raw[at + 2 + new])
+        done = m
+        if n_shapes > 1:
+            r32 = raw[at + 2]
+            high = r32 >> sh32
+            kept = np.empty(m, dtype=np.uint64)
+            kept[0] = buf
+            kept[1:] = high[:-1]
+            prod = np.where(new, r32 & lo32, kept) * n
+            kk = (prod >> sh32).astype(np.int64)
+            redraw = np.flatnonzero((prod & lo32) < threshold)
+            done = int(redraw[0]) if len(redraw) else m
+        else:
+            kk = np.zeros(m, dtype=np.int64)
+        u[k:k + done], pick[k:k + done], theta[k:k + done] = uu[:done], kk[:done], tt[:done]
+        if done:
+            bg.advance(int(per[:done].sum()))  # (advance clears the kept half: set it as the loop leaves it)
+            state = bg.state
+            if n_shapes > 1:
+                j = done - 1
+                state["has_uint32"], state["uinteger"] = (1, int(high[j])) if new[j] else (0, int(kept[j]))
+            else:
+                state["has_uint32"], state["uinteger"] = has, buf
+            bg.state = state
+        k += done
+        if done < m:  # the redraw: this iteration by the generator itself
+            u[k] = rng.uniform(-1, 1, 2); pick[k] = rng.integers(n_shapes); theta[k] = rng.uniform(0, _TWO_PI)
+            k += 1
+    return u, pick, theta
 
 
 # --------------------------------------------------------------------------------------------
@@ -185,14 +399,20 @@ def default_bond_stiffness(scene: Scene, b: Bodies) -> float:
 def rayleigh_dt(scene: Scene, b: Bodies) -> float:
     """dt_R = pi R sqrt(rho / G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu)); the smallest over particles."""
     best = math.inf
-    for k, m in enumerate(scene.materials):
-        sel = b.material == k
-        if not sel.any():
-            continue
-        G = m.young_modulus / (2 * (1 + m.poisson_ratio))
-        R = float(b.radius[sel].min())
-        best = min(best, math.pi * R * math.sqrt(m.density / G) / (0.1631 * m.poisson_ratio + 0.8766))
+    with np.errstate(all="ignore"):  # extremes give 0, inf or nan, never an exception (`validate`)
+        for k, m in enumerate(scene.materials):
+            sel = b.material == k
+            if not sel.any():
+                continue
+            G = np.float64(m.young_modulus) / (2 * (1 + m.poisson_ratio))
+            R = float(b.radius[sel].min())
+            best = _least(best, float(math.pi * R * np.sqrt(m.density / G) / (0.1631 * m.poisson_ratio + 0.8766)))
     return best
+
+
+def _least(*values) -> float:
+    """min, but nan if any value is nan (Python's min drops a nan depending on its position)."""
+    return math.nan if any(math.isnan(v) for v in values) else min(values)
 
 
 def stable_dt(m: float, K: float, eta: float = 0.0) -> float:
@@ -200,19 +420,79 @@ def stable_dt(m: float, K: float, eta: float = 0.0) -> float:
     mode, 2/omega (sqrt(1 + zeta^2) - zeta) with omega = sqrt(K/m), zeta = eta / (2 sqrt(m K))
     (the central-difference limit with damping, Belytschko et al., Nonlinear Finite Elements,
     eq 6.3.34): a critically damped mode (zeta = 1) is stable only to 0.41 of the undamped 2/omega."""
-    zeta = eta / (2.0 * math.sqrt(m * K))
-    return 2.0 * math.sqrt(m / K) * (math.sqrt(1.0 + zeta * zeta) - zeta)
+    m, K, eta = np.float64(m), np.float64(K), np.float64(eta)
+    with np.errstate(all="ignore"):
+        root = np.sqrt(m * K)
+        if not 0 < root < math.inf:  # m K under- or overflowed (extreme inputs): the same, factored
+            root = np.sqrt(m) * np.sqrt(K)
+        zeta = eta / (2.0 * root)
+        return float(2.0 * np.sqrt(m / K) * (np.sqrt(1.0 + zeta * zeta) - zeta))
+
+
+def impact_speeds(scene: Scene, b: Bodies) -> dict:
+    """The closing speeds the time step must resolve (m/s): the largest initial speed v0 of any
+    particle, the speed gained falling the domain under gravity, sqrt(2 g.H) (H the domain's extent
+    along g), and from them a pair's closing speed 2 v0 + fall (two particles meeting head on) and
+    a wall's v0 + fall."""
+    v0 = float(np.max(np.hypot(b.v[:, 0], b.v[:, 1]))) if b.n else 0.0
+    gx, gy = scene.simulation.gravity if scene.effects.gravity else (0.0, 0.0)
+    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
+    fall = math.sqrt(2.0 * (abs(gx) * (x1 - x0) + abs(gy) * (y1 - y0)))
+    return {"v0": v0, "fall": fall, "pair": 2.0 * v0 + fall, "wall": v0 + fall}
+
+
+def impact_overlap(m_star, E_star, R_star, v, normal: str = "hertz", k_linear: float = 0.0) -> float:
+    """The largest overlap of an undamped impact at closing speed v (m): Hertz,
+    delta = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5) (Johnson, Contact Mechanics 1985, sec. 11.1;
+    PHYSICS.md), or v sqrt(m*/K) for the linear spring; 0 at v = 0."""
+    if v == 0:
+        return 0.0
+    m_star, v = np.float64(m_star), np.float64(v)
+    with np.errstate(all="ignore"):
+        if normal == "linear":
+            return float(v * np.sqrt(m_star / k_linear))
+        return float((15.0 * m_star * v * v / (16.0 * E_star * np.sqrt(R_star))) ** 0.4)
+
+
+def _impact_modes(scene: Scene, b: Bodies):
+    """(name, m*, E*, R*, closing speed) of the lightest particle against a wall and against its
+    twin: the modes oscillator_dt and impact_dt take (speed 0 where there is no wall, or no second
+    particle, to hit)."""
+    k = int(np.argmin(b.mass))
+    m, R, comp = np.float64(b.mass[k]), np.float64(b.radius[k]), np.float64(b.compliance[k])
+    sp = impact_speeds(scene, b)
+    v_wall, v_pair = (sp["wall"] if scene.walls else 0.0), (sp["pair"] if b.n > 1 else 0.0)
+    with np.errstate(all="ignore"):
+        return (("wall", m, 1.0 / comp, R, v_wall), ("pair", m / 2, 0.5 / comp, R / 2, v_pair))
+
+
+def impact_dt(scene: Scene, b: Bodies) -> float:
+    """The largest dt that resolves the fastest impact: the approach in one step, v dt, at most
+    IMPACT_RESOLUTION of the impact's overlap (impact_overlap at the closing speed), for the
+    lightest particle on a wall and on its twin; inf when nothing moves or falls. The paper's
+    incremental law gains energy in proportion: an undamped rebound from a wall gains about
+    0.8 v dt / delta (measured: +7 % at 0.1, +2 % at 0.025, which dt_safety = 0.25 gives)."""
+    c = scene.contact
+    best = math.inf
+    with np.errstate(all="ignore"):
+        for _, m_star, E_star, R_star, v in _impact_modes(scene, b):
+            if v > 0 or math.isnan(v):
+                best = _least(best, IMPACT_RESOLUTION * impact_overlap(
+                    m_star, E_star, R_star, v, c.normal, c.stiffness or 0.0) / v)
+    return best
 
 
 def oscillator_dt(scene: Scene, b: Bodies) -> float:
     """dt_c = the smallest `stable_dt` over the stiffest modes, each with the dashpot the contact
     law gives it (PHYSICS.md "Time step"; the undamped limit is 2 sqrt(m / K)):
     - normal: the lightest particle on a rigid wall (m = m_i, E* = 1/compliance, R* = R_i) and two
-      lightest particles (m = m_i/2, E* = 1/(2 compliance), R* = R_i/2), at the expected overlap,
-      or the linear stiffness;
+      lightest particles (m = m_i/2, E* = 1/(2 compliance), R* = R_i/2), at the larger of the
+      expected overlap and the overlap of an impact at the scene's closing speeds (impact_speeds,
+      impact_overlap), or the linear stiffness;
     - shear with rotation: K_s against m_t = 1 / (1/m_i + R_i^2/I_i), the contact point's mass;
     - bonds (if any): normal (m_i m_j / (m_i + m_j)), shear (1 / sum(1/m + R^2/I)) and rotation
-      (I_i I_j / (I_i + I_j), K_rot)."""
+      (I_i I_j / (I_i + I_j), K_rot).
+    Extreme inputs give 0, inf or nan here, never an exception: `validate` refuses them."""
     c, fx = scene.contact, scene.effects
     k = int(np.argmin(b.mass))
     m, R, I, comp = b.mass[k], b.radius[k], b.inertia[k], b.compliance[k]
@@ -225,42 +505,60 @@ def oscillator_dt(scene: Scene, b: Bodies) -> float:
         beta = 0.0
 
     def eta(m_d, K):  # laws.dashpot_coefficient
-        return {"critical": 2.0 * math.sqrt(m_d * K), "restitution": beta * math.sqrt(m_d * K)}.get(damping, 0.0)
+        return {"critical": 2.0 * np.sqrt(m_d * K), "restitution": beta * np.sqrt(m_d * K)}.get(damping, 0.0)
 
-    def K_normal(E_star, R_star):
+    def K_normal(E_star, R_star, m_star, v):
         if c.normal == "linear":
             return c.stiffness
-        return float(hertz_tangent_stiffness(E_star, R_star, scene.simulation.expected_overlap * R_star))
+        overlap = scene.simulation.expected_overlap * R_star
+        hit = impact_overlap(m_star, E_star, R_star, v)
+        if math.isnan(hit):
+            return math.nan
+        return float(hertz_tangent_stiffness(E_star, R_star, max(overlap, hit)))
 
-    ratio = c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.max())
-    rot = fx.rotation
-    m_pair_d = m / 2 if c.reduced_mass else m  # kernels.damping_mass for equal particles
-    t_mass = 1.0 / (1.0 / m + (R * R / I if rot else 0.0))  # the contact point's mass
-    modes = []  # (mass, stiffness, dashpot)
-    for m_eff, K, m_d in ((m, K_normal(1.0 / comp, R), m), (m / 2, K_normal(0.5 / comp, R / 2), m_pair_d)):
-        modes.append((m_eff, K, eta(m_d, K)))
-        if fx.friction:  # eta_s = sqrt(K_s / K_n) eta_n
-            modes.append((t_mass * m_eff / m, ratio * K, math.sqrt(ratio) * eta(m_d, K)))
-    if len(b.bonds) and fx.bonds:
-        kb = default_bond_stiffness(scene, b)
-        i, j = b.bonds[:, 0], b.bonds[:, 1]
-        sr = scene.bonds.shear_ratio if scene.bonds.shear_ratio is not None else ratio
-        inv_t = 1 / b.mass[i] + 1 / b.mass[j] + (b.radius[i] ** 2 / b.inertia[i] + b.radius[j] ** 2 / b.inertia[j]
-                                                 if rot else 0.0)
-        m_red = float(np.min(b.mass[i] * b.mass[j] / (b.mass[i] + b.mass[j])))
-        m_bd = m_red if c.reduced_mass else 2 * m_red
-        modes += [(m_red, kb, eta(m_bd, kb)), (float(np.min(1.0 / inv_t)), sr * kb, eta(m_bd, sr * kb))]
-        if rot:
-            kr = scene.bonds.rotational_ratio * kb * b.radius[i] * b.radius[j]
-            Ired = b.inertia[i] * b.inertia[j] / (b.inertia[i] + b.inertia[j])
-            I_d = Ired if c.reduced_mass else 2 * Ired
-            kr_min = float(np.max(kr))
-            modes.append((float(np.min(Ired)), kr_min, eta(float(np.min(I_d)), kr_min)))
-    return min(stable_dt(mm, kk, ee) for mm, kk, ee in modes if kk > 0)
+    with np.errstate(all="ignore"):
+        (_, _, _, _, v_wall), (_, _, _, _, v_pair) = _impact_modes(scene, b)
+        ratio = c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.max())
+        rot = fx.rotation
+        m_pair_d = m / 2 if c.reduced_mass else m  # kernels.damping_mass for equal particles
+        t_mass = 1.0 / (1.0 / m + (R * R / I if rot else 0.0))  # the contact point's mass
+        modes = []  # (mass, stiffness, dashpot)
+        for m_eff, K, m_d in ((m, K_normal(1.0 / comp, R, m, v_wall), m),
+                              (m / 2, K_normal(0.5 / comp, R / 2, m / 2, v_pair), m_pair_d)):
+            modes.append((m_eff, K, eta(m_d, K)))
+            if fx.friction:  # eta_s = sqrt(K_s / K_n) eta_n
+                m_t = t_mass * m_eff / m
+                if not m_t > 0:  # t_mass m_eff underflowed (a tiny mass): the same, in another order
+                    m_t = t_mass * (m_eff / m)
+                modes.append((m_t, ratio * K, np.sqrt(ratio) * eta(m_d, K)))
+        if len(b.bonds) and fx.bonds:
+            kb = default_bond_stiffness(scene, b)
+            i, j = b.bonds[:, 0], b.bonds[:, 1]
+            sr = scene.bonds.shear_ratio if scene.bonds.shear_ratio is not None else ratio
+            inv_t = 1 / b.mass[i] + 1 / b.mass[j] + (b.radius[i] ** 2 / b.inertia[i] + b.radius[j] ** 2 / b.inertia[j]
+                                                     if rot else 0.0)
+            m_red = float(np.min(b.mass[i] * b.mass[j] / (b.mass[i] + b.mass[j])))
+            m_bd = m_red if c.reduced_mass else 2 * m_red
+            modes += [(m_red, kb, eta(m_bd, kb)), (float(np.min(1.0 / inv_t)), sr * kb, eta(m_bd, sr * kb))]
+            if rot:
+                kr = scene.bonds.rotational_ratio * kb * b.radius[i] * b.radius[j]
+                Ired = b.inertia[i] * b.inertia[j] / (b.inertia[i] + b.inertia[j])
+                I_d = Ired if c.reduced_mass else 2 * Ired
+                kr_min = float(np.max(kr))
+                modes.append((float(np.min(Ired)), kr_min, eta(float(np.min(I_d)), kr_min)))
+        dts = []
+        for mm, kk, ee in modes:
+            if kk == 0:  # no such spring (rotational_ratio = 0, shear_ratio = 0)
+                continue
+            if not (0 < mm < math.inf and 0 < kk < math.inf):  # an extreme input: refused by validate
+                return math.nan
+            dts.append(stable_dt(mm, kk, ee))
+    return _least(*dts) if dts else math.inf
 
 
 def critical_dt(scene: Scene, b: Bodies) -> float:
-    return min(rayleigh_dt(scene, b), oscillator_dt(scene, b))
+    """The largest dt allowed: the smallest of the Rayleigh, oscillator and impact estimates."""
+    return _least(rayleigh_dt(scene, b), oscillator_dt(scene, b), impact_dt(scene, b))
 
 
 def resolve_dt(scene: Scene, b: Bodies, dt) -> float:
@@ -270,3 +568,318 @@ def resolve_dt(scene: Scene, b: Bodies, dt) -> float:
     if dt == "auto":
         return scene.simulation.dt_safety * critical_dt(scene, b)
     return float(dt)
+
+
+# --------------------------------------------------------------------------------------------
+# Validation: everything derived from a scene finite, positive and bounded before anything runs
+# --------------------------------------------------------------------------------------------
+
+MAX_STEPS = 10**10  # steps of a whole run (all phases): 1e10 steps of even one particle take hours
+IMPACT_RESOLUTION = 0.1  # impact_dt: v dt at most this fraction of the impact overlap
+# typical values: a derived quantity out of range is blamed on the input furthest from its typical
+# value (in decades, weighted by its power in the quantity)
+_TYPICAL = {"density": 2e3, "young_modulus": 1e7, "poisson_ratio": 0.3, "radius": 1e-3, "expected_overlap": 0.05,
+            "stiffness": 1e4, "shear_ratio": 1.0, "reference_overlap": 0.01, "rotational_ratio": 1.0,
+            "gravity": 9.81, "speed": 1.0, "vx": 1.0, "vy": 1.0, "dt_safety": 0.25,
+            "duration": 1.0}
+
+
+def _blame(candidates) -> str:
+    """The key among (key, value, power[, typical]) whose value is the most decades from its typical
+    one (default _TYPICAL by the key's last part), times its power in the quantity."""
+    def score(c):
+        key, value, power, typical = (*c, None)[:4]
+        v = abs(float(value))
+        if v == 0 or math.isnan(v):
+            return -1.0
+        if math.isinf(v):
+            return math.inf
+        return power * abs(math.log10(v / (typical or _TYPICAL[key.rsplit(".", 1)[-1]])))
+    return max(candidates, key=score)[0]
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def validate(scene: Scene, b: Bodies) -> list:
+    """Refuse (SceneError naming the scene key responsible) a scene whose derived quantities are not
+    all finite, positive and representable in its precision (mass, inertia, compliance, radius with
+    their inverses; the wall normals; the Rayleigh, oscillator and impact estimates; each phase's dt
+    and step counts, the [output] intervals in steps, MAX_STEPS steps in all), whose grid is too
+    large, or whose particles overlap by more than [contact] max_overlap x R* (coincident ones),
+    each other or a wall. Returns the plan: (phase name, dt, duration, steps, dt key) per phase."""
+    src, prec = scene.source, scene.simulation.precision
+    fin = np.finfo(np.float32 if prec == "f32" else np.float64)
+    lo, hi = float(fin.tiny), 1.0 / float(fin.tiny)  # a value and its inverse both normal numbers
+    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
+    if not (math.isfinite(x1 - x0) and math.isfinite(y1 - y0)):
+        raise SceneError(src, "[domain].max", f"the domain's extent overflows (min={list(scene.domain.min)}, "
+                         f"max={list(scene.domain.max)})", "give the region the particles use, in m")
+    with np.errstate(all="ignore"):
+        _validate_bodies(scene, b, lo, hi)
+        _validate_grid(scene, b)
+        _validate_overlaps(scene, b)
+        k = int(np.argmin(b.mass))
+        mat = scene.materials[int(b.material[k])]
+        m_key = f"materials[{int(b.material[k])}]"
+        fast = int(np.argmax(np.hypot(b.v[:, 0], b.v[:, 1])))
+        speed_key = (b.origin(fast, "vx" if abs(b.v[fast, 0]) >= abs(b.v[fast, 1]) else "vy")
+                     if b.origins and b.origin(fast).startswith("particles") else b.origin(fast, "speed"))
+        c, bo = scene.contact, scene.bonds
+        cands = [(f"{m_key}.density", mat.density, 1), (f"{m_key}.young_modulus", mat.young_modulus, 1),
+                 (b.origin(k, "radius"), b.radius[k], 1),
+                 ("[simulation].expected_overlap", scene.simulation.expected_overlap, 1),
+                 ("[simulation].gravity", math.hypot(*scene.simulation.gravity), 1),
+                 (speed_key, float(np.hypot(*b.v[fast])), 1)]
+        cands += [(f"[contact].{key}", getattr(c, key), 1) for key in ("stiffness", "shear_ratio") if getattr(c, key)]
+        cands += [(f"[bonds].{key}", getattr(bo, key), 1)
+                  for key in ("stiffness", "reference_overlap", "rotational_ratio")
+                  if getattr(bo, key) and len(b.bonds)]
+        estimates = {"Rayleigh": rayleigh_dt(scene, b), "oscillator": oscillator_dt(scene, b),
+                     "impact": impact_dt(scene, b)}
+        for what, dt in estimates.items():
+            if not (lo <= dt <= hi or (what == "impact" and dt == math.inf)):
+                article = "an" if what[0] in "aeiou" else "a"
+                raise SceneError(src, _blame(cands), f"gives {article} {what} time-step estimate of {_fmt(dt)} s, not "
+                                 f"a finite positive {prec} number (lightest particle {k}: {_fmt(b.mass[k])} kg, "
+                                 f"R = {_fmt(b.radius[k])} m)", "use values in SI units (m, kg/m^3, Pa, m/s)")
+        critical = min(estimates.values())
+        plan, total = [], 0
+        o = scene.output
+        for n, ph in enumerate(scene.run_phases()):
+            dt = resolve_dt(scene, b, ph.dt)
+            raw = ph.dt if ph.dt is not None else scene.simulation.dt
+            dt_key = f"phases[{n}].dt" if ph.dt is not None else "[simulation].dt"
+            # an explicit dt is blamed by its distance from the critical estimate, "auto" by dt_safety
+            dt_cand = (("[simulation].dt_safety", scene.simulation.dt_safety, 1) if raw == "auto" else
+                       (dt_key, dt, 1, critical))
+            dur_key = f"phases[{n}].duration" if scene.phases else "[simulation].duration"
+            if not lo <= dt <= hi:
+                raise SceneError(src, dt_cand[0], f"gives dt = {_fmt(dt)} s, not a finite positive {prec} number",
+                                 "use a dt in s, or \"auto\"")
+            steps = ph.duration / dt
+            if not steps <= MAX_STEPS:
+                # "auto": as likely the estimate's inputs (a gravity of 1e308 m/s^2: a tiny estimate)
+                key = _blame([(dur_key, ph.duration, 1), dt_cand] + (cands if raw == "auto" else []))
+                raise SceneError(src, key, f"{_fmt(ph.duration)} s at dt = {_fmt(dt)} s is {steps:.3g} steps, more "
+                                 f"than a run may take ({MAX_STEPS:.0e} steps in all)",
+                                 "shorten the duration or use a larger dt (\"auto\")")
+            total += max(1, round(steps))
+            for key, every, what in (("history_interval", o.history_interval, f"{_fmt(o.history_interval)} s"),
+                                     ("rest_check_interval", o.rest_check_interval, f"{_fmt(o.rest_check_interval)} s"),
+                                     ("fps", 1.0 / o.fps, f"{_fmt(o.fps)} (a frame every {_fmt(1.0 / o.fps)} s)")):
+                if not every / dt <= MAX_STEPS:
+                    raise SceneError(src, f"[output].{key}", f"{what} is {every / dt:.3g} steps of dt = {_fmt(dt)} s, "
+                                     f"more than a run may take ({MAX_STEPS:.0e})",
+                                     "use e.g. fps = 50" if key == "fps" else
+                                     "use an interval within the run's duration")
+            if o.fps * dt > 1:
+                raise SceneError(src, "[output].fps", f"{_fmt(o.fps)} frames per simulated second is more than one a "
+                                 f"step (dt = {_fmt(dt)} s)", f"use at most {_fmt(1 / dt)}, e.g. 50")
+            plan.append((ph.name, dt, ph.duration, max(1, round(steps)), dt_key))
+        if total > MAX_STEPS:
+            n = max(range(len(plan)), key=lambda q: plan[q][3])
+            raise SceneError(src, f"phases[{n}].duration" if scene.phases else "[simulation].duration",
+                             f"the phases take {total:.3g} steps in all, more than a run may take ({MAX_STEPS:.0e})",
+                             "shorten the durations or use a larger dt (\"auto\")")
+    return plan
+
+
+def _validate_bodies(scene: Scene, b: Bodies, lo: float, hi: float):
+    prec = scene.simulation.precision
+    with np.errstate(all="ignore"):
+        for what, arr, unit, keys in (("radius", b.radius, "m", (("radius", 1),)),
+                                      ("mass", b.mass, "kg", (("density", 1), ("radius", 3))),
+                                      ("moment of inertia", b.inertia, "kg m^2", (("density", 1), ("radius", 5))),
+                                      ("compliance (1 - nu^2)/E", b.compliance, "1/Pa", (("young_modulus", 1),)),
+                                      ("Mindlin shear ratio", b.shear_ratio, "", (("poisson_ratio", 1),))):
+            ok = (arr >= lo) & (arr <= hi)
+            if ok.all():
+                continue
+            i = int(np.flatnonzero(~ok)[0])
+            k = int(b.material[i])
+            mat = scene.materials[k]
+            cands = [(b.origin(i, "radius"), b.radius[i], p) if key == "radius" else
+                     (f"materials[{k}].{key}", getattr(mat, key), p) for key, p in keys]
+            hint = " or precision = \"f64\"" if prec == "f32" and 2.3e-308 <= arr[i] <= 4.4e307 else ""
+            raise SceneError(scene.source, _blame(cands),
+                             f"gives particle {i} ({b.origin(i)}) a {what} of {_fmt(arr[i])} {unit}, outside what "
+                             f"{prec} holds with its inverse [{lo:.3g}, {hi:.3g}]",
+                             f"use values in SI units (m, kg/m^3, Pa){hint}")
+        n = b.wall_normal
+        bad = ~(np.abs(np.hypot(n[:, 0], n[:, 1]) - 1) < 1e-9) if len(n) else np.zeros(0, dtype=bool)
+        if bad.any():
+            w = int(np.flatnonzero(bad)[0])
+            raise SceneError(scene.source, f"walls[{w}].normal", f"cannot be made a unit vector (got "
+                             f"{list(scene.walls[w].normal)})", "give a direction such as [0, 1]")
+
+
+# the cell grid the simulation makes (simulation.py SKIN, MAX_CELLS; checked equal in the tests)
+GRID_SKIN = 0.25
+GRID_MAX_CELLS = 50_000_000
+
+
+def grid_cells(scene: Scene, r_min: float, r_max: float) -> float:
+    """Cells of the simulation's grid (cell = 2 r_max + skin): a float, inf if beyond counting."""
+    cell = (2.0 * r_max + GRID_SKIN * r_min) * 1.0001
+    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
+    with np.errstate(all="ignore"):
+        return float(max(1.0, np.ceil((x1 - x0) / cell)) * max(1.0, np.ceil((y1 - y0) / cell)))
+
+
+def _validate_grid(scene: Scene, b: Bodies):
+    cells = grid_cells(scene, float(b.radius.min()), float(b.radius.max()))
+    if not cells <= GRID_MAX_CELLS:
+        cell = (2.0 * float(b.radius.max()) + GRID_SKIN * float(b.radius.min())) * 1.0001
+        raise SceneError(scene.source, "[domain]", f"needs {cells:.3g} grid cells of {cell:.3g} m (2 x the largest "
+                         f"radius + skin), more than {GRID_MAX_CELLS:.0e}",
+                         "shrink the domain to where the particles go")
+
+
+def _validate_overlaps(scene: Scene, b: Bodies):
+    """Particles overlapping another (not of their cluster) or a wall by more than [contact]
+    max_overlap x R*: coincident or nearly, they would pass through each other (the kernels stop a
+    run at that overlap). O(N): touching_pairs' cell grid."""
+    mo = scene.contact.max_overlap
+    try:
+        i, j, d = touching_pairs(b.x, b.radius)
+    except _Crowded as e:
+        raise SceneError(scene.source, e.where(b.origins), e.problem(), "start the particles apart") from None
+    Ri, Rj = b.radius[i], b.radius[j]
+    R_star = Ri * Rj / (Ri + Rj)
+    over = ((Ri + Rj - d) > mo * R_star) & ~((b.cluster[i] >= 0) & (b.cluster[i] == b.cluster[j]))
+    if over.any():
+        q = np.flatnonzero(over)
+        q0 = q[np.lexsort((i[q], j[q]))[0]]  # the first by the later particle: the entry that added it
+        a, c = int(i[q0]), int(j[q0])
+        more = f"; {len(q) - 1} more pairs too" if len(q) > 1 else ""
+        key = b.origin(c) if b.origin(c).startswith("particles") else b.origin(c, "region")
+        raise SceneError(scene.source, key,
+                         f"particles {a} ({b.origin(a)}) and {c} ({b.origin(c)}) overlap by "
+                         f"{(Ri[q0] + Rj[q0] - d[q0]) / R_star[q0]:.3g} R* (centres {d[q0]:.3g} m apart, radii "
+                         f"{Ri[q0]:.3g} and {Rj[q0]:.3g} m), more than [contact] max_overlap = {mo:g}: coincident or "
+                         f"nearly, they would pass through each other{more}",
+                         "move them apart (or into one cluster), or raise [contact] max_overlap")
+    for w, wall in enumerate(scene.walls):
+        depth = b.radius - (b.x - b.wall_point[w]) @ b.wall_normal[w]
+        bad = np.flatnonzero(depth > mo * b.radius)
+        if len(bad):
+            p = int(bad[0])
+            key = b.origin(p) if b.origin(p).startswith("particles") else b.origin(p, "region")
+            more = f"; {len(bad) - 1} more particles too" if len(bad) > 1 else ""
+            raise SceneError(scene.source, key, f"particle {p} ({b.origin(p)}) at ({b.x[p, 0]:.4g}, {b.x[p, 1]:.4g}) m "
+                             f"is {depth[p] / b.radius[p]:.3g} R into wall {wall.name!r} (more than [contact] "
+                             f"max_overlap = {mo:g}; behind it the wall pushes it through){more}",
+                             f"move it to the wall's side (normal {list(wall.normal)})")
+
+
+# --------------------------------------------------------------------------------------------
+# Memory: what a run of a scene needs (kernels.Fields' layout), known before anything is built
+# --------------------------------------------------------------------------------------------
+
+SLOTS = 12  # simulation.Simulation's default neighbour slots (a regrowth doubles the per-slot part)
+# numpy bytes a particle besides the fields: the Bodies (96 B), their pieces while built, validate's
+# pairs, the upload (measured: 1e6 spheres peaked at 1.42 GB, 0.98 GB of it fields; 500 B gives 1.48 GB)
+HOST_BYTES = 500
+MAX_PARTICLES = 2**31 - 2  # the kernels index particles with int32
+
+
+def field_bytes(n: int, slots: int = SLOTS, bond_slots: int = 0, n_walls: int = 0, ncell: int = 0,
+                real: str = "f32", serial: bool = False, friction: bool = True, verlet: bool = False) -> int:
+    """Bytes of kernels.Fields for these counts, without allocating them (the same layout; the state
+    fields twice, for the backup; tests/test_hostile_scene.py checks it against Fields.nbytes)."""
+    r, S, B = (4 if real == "f32" else 8), slots, bond_slots
+    per = 2 * 16 * 2 + 8 * 2  # x, x_ref (f64 vectors), phi (f64), each with its backup
+    per += 2 * r * 2 + r * 2 + 7 * r  # v, omega (+ backups); the 7 model fields (radius, mass, inverses...)
+    per += 4 + 4 + 4 + 4 * 2  # cluster; particle_cell, cell_particles; nb_count (+ backup)
+    per += 2 * 4 * S * 2 + 2 * r * S * 2  # nb_j, c_touch; c_en, c_fn (+ backups)
+    per += 24 + 3 * r + 3 * r if serial else 3 * r + 2 * r * S + 4 + 8 * S  # double buffer, pair_* | own_*, c_f, in_*
+    per += 2 * r * S * 2 if friction else 0  # c_es, c_fs (+ backups)
+    per += 3 * r * 2 if verlet else 0  # acc, alpha (+ backups)
+    per += 4 + 4 * B + r * B + 4 * r * B * 2 if B else 0  # b_count, b_j, b_length; b_es, b_em, b_fn, b_fs (+ backups)
+    flags = 4 * (2 + 2 + 1 + 1 + 1 + 2) + (0 if serial else 12)
+    return n * per + 8 * ncell + max(n_walls, 1) * (16 + 2 * r + 4) + flags
+
+
+def estimated_particles(scene: Scene) -> int:
+    """Particles a scene makes, before making them: its [[particles]] and each generator's count x
+    the members of its largest shape."""
+    n = len(scene.particles)
+    for g in scene.generators:
+        n += g.count * (max(len(SHAPE_OFFSETS[s]) for s in g.shapes) if g.kind == "clusters" else 1)
+    return n
+
+
+def memory_estimate(scene: Scene, b: Bodies | None = None) -> dict:
+    """Bytes a run of the scene needs: kernels.Fields at SLOTS neighbour slots (the larger of the
+    serial and the two-pass layouts) and the numpy arrays (HOST_BYTES a particle, the bond upload).
+    From the built bodies if given, else from the counts (estimated_particles; bonds: 3 a member)."""
+    if b is not None:
+        n, r_min, r_max = b.n, float(b.radius.min()), float(b.radius.max())
+        bond_slots = int(np.bincount(b.bonds.ravel(), minlength=1).max()) if len(b.bonds) and scene.effects.bonds else 0
+    else:
+        n = estimated_particles(scene)
+        radii = [p.radius for p in scene.particles] + [g.radius for g in scene.generators]
+        r_min, r_max = min(radii, default=1.0), max(radii, default=1.0)
+        clusters = any(p.cluster >= 0 for p in scene.particles) or any(g.kind == "clusters" for g in scene.generators)
+        bond_slots = 3 if clusters and scene.effects.bonds else 0
+    ncell = grid_cells(scene, r_min, r_max)
+    ncell = int(ncell) if ncell <= GRID_MAX_CELLS else GRID_MAX_CELLS  # beyond it the grid is refused
+    c = scene.contact
+    kw = dict(slots=SLOTS, bond_slots=bond_slots, n_walls=len(scene.walls), ncell=ncell,
+              real=scene.simulation.precision, friction=scene.effects.friction and c.friction > 0,
+              verlet=scene.simulation.integrator == "verlet")
+    fields = max(field_bytes(n, serial=True, **kw), field_bytes(n, serial=False, **kw))
+    host = n * (HOST_BYTES + 12 * bond_slots)
+    return {"particles": n, "fields": fields, "host": host, "total": fields + host}
+
+
+def memory_available() -> int | None:
+    """Bytes this process can still use: /proc/meminfo MemAvailable (else the physical memory),
+    capped by a cgroup limit (a container's); None if unknown."""
+    avail = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return None
+    v1 = "/sys/fs/cgroup/memory/memory."
+    for limit, usage in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                         (v1 + "limit_in_bytes", v1 + "usage_in_bytes")):
+        try:
+            cap = int(Path(limit).read_text().split()[0]) - int(Path(usage).read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue
+        avail = min(avail, max(cap, 0))
+        break
+    return avail
+
+
+def gigabytes(nbytes: float) -> str:
+    return f"{nbytes / 1e9:.3g} GB" if nbytes >= 1e8 else f"{nbytes / 1e6:.3g} MB"
+
+
+def check_memory(scene: Scene, b: Bodies | None = None) -> dict:
+    """Refuse (SceneError, with the figures) a scene whose run needs more memory than is available,
+    or more particles than int32 indices hold; from the counts alone when b is None. Returns the
+    estimate (memory_estimate, with "available")."""
+    est = memory_estimate(scene, b)
+    counts = [(f"generators[{k}].count", g.count) for k, g in enumerate(scene.generators)]
+    key = max(counts, key=lambda c: c[1])[0] if counts else "particles"
+    if est["particles"] > MAX_PARTICLES:
+        raise SceneError(scene.source, key, f"the scene makes {est['particles']:.3g} particles, more than the "
+                         f"{MAX_PARTICLES} the kernels' int32 indices hold", "lower the generators' counts")
+    est["available"] = avail = memory_available()
+    if avail is not None and est["total"] > avail:
+        raise SceneError(scene.source, key, f"a run needs about {gigabytes(est['total'])} of memory for "
+                         f"{est['particles']} particles (Taichi fields {gigabytes(est['fields'])} at {SLOTS} neighbour "
+                         f"slots, arrays {gigabytes(est['host'])}), more than the {gigabytes(avail)} available",
+                         "lower the count (or run where there is more memory)")
+    return est

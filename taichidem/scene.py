@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional, Union
 
-__all__ = ["Scene", "SceneError", "load_scene"]
+__all__ = ["Scene", "SceneError", "load_scene", "name_problem", "printable"]
 
 
 class SceneError(ValueError):
@@ -32,6 +32,31 @@ class SceneError(ValueError):
         super().__init__("".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in msg))
 
 
+def printable(text: str) -> str:
+    """text with its control and other unprintable characters escaped, as SceneError does."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
+
+
+MAX_NAME_BYTES = 200  # a scene's name is a folder name (outputs/<name>, <name>_lammps): NAME_MAX is 255
+
+
+def name_problem(name) -> str:
+    """Why `name` cannot name a scene (it becomes the folder outputs/<name>), or "" if it can."""
+    shown = printable(repr(name))
+    shown = shown if len(shown) <= 60 else shown[:56] + "...'"
+    if not isinstance(name, str) or not name:
+        return f"must be a non-empty string (got {shown})"
+    if "/" in name or "\\" in name:
+        return f"{shown} holds a path separator (/ or \\): it would write outside outputs/"
+    if ".." in name or name.startswith("."):
+        return f"{shown} starts with a dot or holds '..' (a hidden or parent folder)"
+    if not name.isprintable():
+        return f"{shown} holds a control or other unprintable character"
+    if len(name.encode("utf-8")) > MAX_NAME_BYTES:
+        return f"is {len(name.encode('utf-8'))} bytes long, more than {MAX_NAME_BYTES} (a folder name)"
+    return ""
+
+
 Vec2 = tuple[float, float]
 
 # --------------------------------------------------------------------------------------------
@@ -42,7 +67,7 @@ Vec2 = tuple[float, float]
 
 @dataclass(frozen=True)
 class SimulationSection:
-    dt: Union[float, Literal["auto"]] = "auto"  # s, or "auto": dt_safety x min(Rayleigh, oscillator)
+    dt: Union[float, Literal["auto"]] = "auto"  # s, or "auto": dt_safety x min(Rayleigh, oscillator, impact)
     dt_safety: float = 0.25  # fraction of the critical estimate that dt = "auto" takes
     duration: float = 1.0  # s; the run's length when there are no [[phases]]
     precision: Literal["f32", "f64"] = "f32"
@@ -50,7 +75,8 @@ class SimulationSection:
     gravity: Vec2 = (0.0, -9.81)  # m/s^2
     integrator: Literal["euler", "verlet"] = "euler"  # semi-implicit Euler is the paper's
     inertia: Literal["sphere", "disk"] = "sphere"  # I = 2/5 m R^2 (paper's mass is a sphere's) or 1/2 m R^2
-    expected_overlap: float = 0.05  # overlap / R* used for the oscillator dt estimate
+    # overlap / R* for the oscillator dt estimate (or the overlap of an impact at the scene's speeds, if larger)
+    expected_overlap: float = 0.05
 
     def _check(self, err):
         if self.dt != "auto" and not self.dt > 0:
@@ -221,7 +247,7 @@ class Wall:
     def _check(self, err):
         if not self.name:
             err("name", "is missing", "give each wall a name such as \"floor\"")
-        if math.hypot(*self.normal) < 1e-12:
+        if self.normal[0] == 0 and self.normal[1] == 0:  # any other length is normalised (builder)
             err("normal", "must not be zero", "give a direction such as [0, 1]")
 
 
@@ -319,9 +345,16 @@ class Scene:
         if not isinstance(d, dict):
             raise SceneError(source, "<top>", f"a scene is a table, got {type(d).__name__}")
         d = copy.deepcopy(d)
+        given = "name" in d
         name = d.pop("name", name)
-        if not isinstance(name, str) or not name:
-            raise SceneError(source, "name", f"must be a non-empty string (got {name!r})")
+        problem = name_problem(name)
+        if problem:
+            if given:
+                fix = 'give a plain name such as name = "my_scene" (letters, digits, - and _)'
+            else:  # the file's stem (load_scene) or the caller's default
+                problem = f"the scene has no name key and its default name {problem}"
+                fix = 'add name = "my_scene" to the scene (letters, digits, - and _)'
+            raise SceneError(source, "name", problem, fix)
         kwargs = {}
         for key, value in d.items():
             if key not in SECTIONS:
@@ -389,9 +422,16 @@ def load_scene(path: Union[str, Path]) -> Scene:
     path = Path(path)
     src = str(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as e:
         raise SceneError(src, "<file>", f"cannot be read ({e.strerror})", "check the path") from None
+    try:
+        text = data.decode("utf-8-sig")  # TOML is UTF-8 (a byte-order mark, as some editors write, is dropped)
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise SceneError(src, "<file>", f"is not UTF-8 text (byte 0x{data[e.start]:02x} on line {line}; a TOML "
+                         f"file must be UTF-8)", "save it as UTF-8 (e.g. iconv -f cp1252 -t utf-8), or write "
+                         "the character in ASCII (um for micrometres)") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -414,10 +454,11 @@ def apply_overrides(raw: dict, overrides: list[str], source: str = "--set") -> d
         node = d
         for p in parents:
             if isinstance(node, list):
-                try:
-                    node = node[int(p)]
-                except (ValueError, IndexError):
-                    raise SceneError("--set", path, f"no entry {p!r}", "index arrays as phases.1.dt") from None
+                # an index is plain digits: no -1 (Python's last entry), +1, 1_0 or spaces
+                if not (p.isascii() and p.isdigit()) or int(p) >= len(node):
+                    raise SceneError("--set", path, f"no entry {p!r} (the array has {len(node)}, from 0)",
+                                     "index arrays from 0, as phases.1.dt") from None
+                node = node[int(p)]
             else:
                 node = node.setdefault(p, {})
             if not isinstance(node, (dict, list)):
@@ -472,7 +513,10 @@ def _coerce(tp, v):
     if tp is float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise _Bad
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # an integer beyond the float range (TOML integers have no bound)
+            raise _Bad from None
         if not math.isfinite(v):
             raise _Bad
         return v
