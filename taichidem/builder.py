@@ -430,15 +430,13 @@ def stable_dt(m: float, K: float, eta: float = 0.0) -> float:
 
 
 def impact_speeds(scene: Scene, b: Bodies) -> dict:
-    """The closing speeds the time step must resolve (m/s): the largest initial speed v0 of any
-    particle, the speed gained falling the domain under gravity, sqrt(2 g.H) (H the domain's extent
-    along g), and from them a pair's closing speed 2 v0 + fall (two particles meeting head on) and
-    a wall's v0 + fall."""
+    """The closing speeds the time step must resolve (m/s), from the largest initial speed v0 of
+    any particle: a pair's 2 v0 (two particles meeting head on) and a wall's v0. Speeds gained
+    under gravity are not added: a scene's real drops are far shorter than its domain (taking the
+    domain's height made dt 3x smaller in the paper's pour for nothing), and settling under
+    gravity is what the oscillator estimate at `expected_overlap` covers (tested stable to 3x it)."""
     v0 = float(np.max(np.hypot(b.v[:, 0], b.v[:, 1]))) if b.n else 0.0
-    gx, gy = scene.simulation.gravity if scene.effects.gravity else (0.0, 0.0)
-    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
-    fall = math.sqrt(2.0 * (abs(gx) * (x1 - x0) + abs(gy) * (y1 - y0)))
-    return {"v0": v0, "fall": fall, "pair": 2.0 * v0 + fall, "wall": v0 + fall}
+    return {"v0": v0, "pair": 2.0 * v0, "wall": v0}
 
 
 def impact_overlap(m_star, E_star, R_star, v, normal: str = "hertz", k_linear: float = 0.0) -> float:
@@ -469,7 +467,7 @@ def _impact_modes(scene: Scene, b: Bodies):
 def impact_dt(scene: Scene, b: Bodies) -> float:
     """The largest dt that resolves the fastest impact: the approach in one step, v dt, at most
     IMPACT_RESOLUTION of the impact's overlap (impact_overlap at the closing speed), for the
-    lightest particle on a wall and on its twin; inf when nothing moves or falls. The paper's
+    lightest particle on a wall and on its twin; inf when nothing moves at the start. The paper's
     incremental law gains energy in proportion: an undamped rebound from a wall gains about
     0.8 v dt / delta (measured: +7 % at 0.1, +2 % at 0.025, which dt_safety = 0.25 gives)."""
     c = scene.contact
@@ -678,6 +676,14 @@ def validate(scene: Scene, b: Bodies) -> list:
                 raise SceneError(src, "[output].fps", f"{_fmt(o.fps)} frames per simulated second is more than one a "
                                  f"step (dt = {_fmt(dt)} s)", f"use at most {_fmt(1 / dt)}, e.g. 50")
             plan.append((ph.name, dt, ph.duration, max(1, round(steps)), dt_key))
+        g = math.hypot(*scene.simulation.gravity) if scene.effects.gravity else 0.0
+        run_s = sum(ph.duration for ph in scene.run_phases())
+        # the heaviest weight and the free fall over the whole run (what the kernels' energy guard
+        # bounds) must be numbers in the run's precision
+        if not (float(np.max(b.mass)) * g <= hi and g * run_s * run_s <= hi):
+            raise SceneError(src, "[simulation].gravity", f"{_fmt(g)} m/s^2 gives a weight of "
+                             f"{_fmt(float(np.max(b.mass)) * g)} N and a free fall of {_fmt(0.5 * g * run_s * run_s)} m "
+                             f"over the run, not {prec} numbers", "use m/s^2, e.g. [0, -9.81]")
         if total > MAX_STEPS:
             n = max(range(len(plan)), key=lambda q: plan[q][3])
             raise SceneError(src, f"phases[{n}].duration" if scene.phases else "[simulation].duration",

@@ -14,7 +14,7 @@ from pathlib import Path
 from . import builder
 from .scene import Scene, SceneError, load_scene
 from .protocol import Interrupted
-from .render import RenderError, check_vulkan
+from .render import RenderError, check_frame_size, check_vulkan
 from .simulation import ArchError
 
 EXIT_BAD_INPUT = 2
@@ -65,37 +65,70 @@ def _parser():
 
 
 def _prepare(args) -> tuple[Scene, builder.Bodies, list]:
-    """Load, override, build and check dt; raises SceneError."""
+    """Load, override, build and check everything a run needs before anything is written: memory
+    (before building), the bodies, every derived quantity and step count (builder.validate), dt
+    against the critical estimate; raises SceneError."""
+
+    def distinct(a: float, b: float) -> tuple[str, str]:  # a and b with the digits that tell them apart
+        for digits in range(3, 18):
+            sa, sb = f"{a:.{digits}g}", f"{b:.{digits}g}"
+            if sa != sb:
+                break
+        return sa, sb
+
     scene = load_scene(args.scene)
     overrides = list(args.set)
     if args.precision:
         overrides.append(f"simulation.precision=\"{args.precision}\"")
     if overrides:
         scene = scene.with_overrides(overrides)
-    bodies = builder.build(scene)
+    bodies = builder.build(scene)  # refuses a scene too large for memory first, from its counts
+    plan = builder.validate(scene, bodies)
+    builder.check_memory(scene, bodies)
     critical = builder.critical_dt(scene, bodies)
-    plan = []
-    for k, ph in enumerate(scene.run_phases()):
-        dt = builder.resolve_dt(scene, bodies, ph.dt)
-        key = f"phases[{k}].dt" if ph.dt is not None else "[simulation].dt"
+    for name, dt, duration, steps, key in plan:
         if dt > critical and not args.force:
-            raise SceneError(scene.source, key, f"{dt:.3g} s is above the critical estimate {critical:.3g} s",
+            a, b = distinct(dt, critical)
+            raise SceneError(scene.source, key, f"{a} s is above the critical estimate {b} s",
                              "lower it, use \"auto\", or pass --force to run anyway")
-        plan.append((ph.name, dt, ph.duration, round(ph.duration / dt)))
-    return scene, bodies, plan
+    return scene, bodies, [p[:4] for p in plan]
 
 
 def cmd_check(args) -> int:
+    from .scene import printable
+
     scene, b, plan = _prepare(args)
-    dt_r, dt_o = builder.rayleigh_dt(scene, b), builder.oscillator_dt(scene, b)
-    print(f"scene      {scene.name} ({scene.source})")
+    dt_r, dt_o, dt_i = builder.rayleigh_dt(scene, b), builder.oscillator_dt(scene, b), builder.impact_dt(scene, b)
+    mem = builder.check_memory(scene, b)
+    print(f"scene      {printable(scene.name)} ({printable(scene.source)})")
     print(f"particles  {b.n}  clusters {len(set(b.cluster[b.cluster >= 0].tolist()))}  bonds {len(b.bonds)}"
           f"  walls {len(b.wall_names)}")
-    print(f"dt estimates: Rayleigh {dt_r:.4g} s, oscillator {dt_o:.4g} s")
+    avail = f"; {builder.gigabytes(mem['available'])} available" if mem["available"] is not None else ""
+    print(f"memory     about {builder.gigabytes(mem['total'])} (Taichi fields {builder.gigabytes(mem['fields'])} at "
+          f"{builder.SLOTS} neighbour slots, arrays {builder.gigabytes(mem['host'])}){avail}")
+    sp = builder.impact_speeds(scene, b)
+    modes = {name: (m, E, R, v) for name, m, E, R, v in builder._impact_modes(scene, b)}
+    c = scene.contact
+    hits = {name: builder.impact_overlap(m, E, R, v, c.normal, c.stiffness or 0.0) / R
+            for name, (m, E, R, v) in modes.items()}
+    pair = (f"closing at {modes['pair'][3]:.4g} m/s assumed for pairs (2 x the largest initial speed "
+            f"{sp['v0']:.4g} m/s), overlapping "
+            f"{hits['pair']:.3g} R*" if b.n > 1 else "no pairs (one particle)")
+    wall = (f"{modes['wall'][3]:.4g} m/s on walls, overlapping {hits['wall']:.3g} R" if scene.walls else "no walls")
+    print(f"impact     {pair}; {wall}")
+    print(f"dt estimates: Rayleigh {dt_r:.4g} s, oscillator {dt_o:.4g} s, impact {dt_i:.4g} s "
+          f"(v dt <= {builder.IMPACT_RESOLUTION:g} x the overlap at impact)")
     for name, dt, duration, steps in plan:
-        print(f"phase {name!r}: dt {dt:.4g} s = {dt / dt_r:.4f} of Rayleigh, {dt / dt_o:.4f} of oscillator; "
-              f"up to {duration:g} s = {steps} steps")
+        print(f"phase {name!r}: dt {dt:.4g} s = {dt / dt_r:.4f} of Rayleigh, {dt / dt_o:.4f} of oscillator, "
+              f"{dt / dt_i:.4f} of impact; up to {duration:g} s = {steps} steps")
     print(f"steps at most: {sum(p[3] for p in plan)}")
+    # an impact deeper than max_overlap stops the run whatever dt: say so where it is sure to happen
+    # (no damping, or deeper than passing through: the centres cross at 4 R* for twins, 1 R on a wall)
+    undamped = c.damping == "none" or not scene.effects.damping
+    if any(h > c.max_overlap and (undamped or h > {"pair": 4.0, "wall": 1.0}[k]) for k, h in hits.items()):
+        print(f"note: at these speeds an undamped impact would overlap {max(hits.values()):.3g} R*, more than "
+              f"[contact] max_overlap = {c.max_overlap:g}, whatever dt: a run stops at a contact that deep; use a "
+              f"stiffer material or lower speeds")
     return 0
 
 
@@ -127,6 +160,7 @@ def cmd_run(args) -> int:
         render = scene.output.render
     if render:
         check_vulkan()
+        check_frame_size(scene)
     # everything that can refuse the run (the backend, the thread count, the grid, the folder)
     # before the output folder is made or touched
     sim = sim or Simulation(scene, arch=args.arch)

@@ -240,10 +240,10 @@ def test_check_prints_the_impact_speed_it_assumed(tmp_path, capsys):
     soft = write(tmp_path, tomli_w.dumps(pair_dict(E=4e6, v=50.0)), "soft.toml")
     assert main(["check", str(soft)]) == 0
     assert "note: at these speeds an undamped impact would overlap" in capsys.readouterr().out
-    # gravity: the speed gained falling the domain's height, sqrt(2 g H) = sqrt(2 9.81 0.11), onto the floor
+    # at rest under gravity: no impact speed is assumed (settling is the oscillator estimate's)
     assert main(["check", str(write(tmp_path, GOOD, "g.toml"))]) == 0
     out = capsys.readouterr().out
-    assert f"{math.sqrt(2 * 9.81 * 0.11):.4g} m/s on walls" in out and "no pairs (one particle)" in out
+    assert "0 m/s on walls" in out and "no pairs (one particle)" in out
 
 
 def test_pair_closing_at_100_m_s_rebounds_with_dt_auto():
