@@ -121,8 +121,9 @@ class ContactSection:
         return self.damping_mass == "reduced" or (self.damping_mass is None and self.damping == "restitution")
 
     def _check(self, err):
-        if not 0 < self.max_overlap <= 2:
-            err("max_overlap", f"must be in (0, 2] (got {self.max_overlap})", "use 0.5 (overlap / R*)")
+        if not self.max_overlap > 0:
+            err("max_overlap", f"must be > 0 (got {self.max_overlap})",
+                "use 0.5 (overlap / R*; a large value turns the guard off)")
         if self.normal == "linear" and self.stiffness is None:
             err("stiffness", "is required for normal = \"linear\"", "set stiffness = 1e3 (N/m)")
         if self.stiffness is not None:

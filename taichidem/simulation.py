@@ -307,13 +307,20 @@ class Simulation:
         crit = builder.critical_dt(self.scene, self.bodies)
         if deep < n and i >= n:  # an overlap past max_overlap x R*: particles about to pass through
             i = deep
-            mine = ((c["i"] == i) | (c["j"] == i)) & ~c["bonded"]
-            v = st["v"]
-            other = np.where(c["i"][mine] == i, c["j"][mine], c["i"][mine])
-            rel = [float(np.linalg.norm(v[i] - (v[o] if o >= 0 else 0.0))) for o in other]
-            speed = max(rel) if rel else float(np.linalg.norm(v[i]))
-            R_star = [R[i] * R[o] / (R[i] + R[o]) if o >= 0 else R[i] for o in other]
-            depth = max((ov / rs for ov, rs in zip(c["overlap"][mine], R_star)), default=0.0)
+            x, v, b = st["x"], st["v"], self.bodies
+            # the deepest partner by geometry (the contact slots may not hold it yet); bonded
+            # members of i's cluster are not contacts
+            apart = np.ones(n, dtype=bool) if b.cluster[i] < 0 else b.cluster != b.cluster[i]
+            apart[i] = False
+            R_star = R[i] * R / (R[i] + R)
+            depths = np.where(apart, (R[i] + R - np.linalg.norm(x - x[i], axis=1)) / R_star, -np.inf)
+            o = int(np.argmax(depths))
+            depth, speed = float(depths[o]), float(np.linalg.norm(v[i] - v[o]))
+            on = self.walls_on()
+            for w, name in enumerate(b.wall_names):
+                d = (R[i] - float(np.dot(x[i] - b.wall_point[w], b.wall_normal[w]))) / R[i]
+                if on[name] and d > depth:
+                    depth, speed = d, float(np.linalg.norm(v[i]))
             cause = (f"particle {i} overlaps a neighbour by {depth:.2g} x R* (over [contact] max_overlap = "
                      f"{self.config.max_overlap:g}), closing at {speed:.3g} m/s, {speed * dt:.3g} m per step of "
                      f"{dt:.3g} s: the particles are about to pass through each other; lower dt (\"auto\" "

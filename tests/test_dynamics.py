@@ -59,6 +59,7 @@ def contact_set_after_one_step(precision, x, r, domain):
     """Particles built at the origin, then moved to x (so some may sit outside the domain)."""
     sc = td.Scene.from_dict({
         "simulation": {"dt": 1e-9, "precision": precision, "gravity": [0.0, 0.0]},
+        "contact": {"max_overlap": 1e9},  # random packings overlap at will: the depth guard off
         "domain": {"min": [-domain, -domain], "max": [domain, domain]}, "materials": [SOIL],
         "particles": [{"material": "soil", "x": 0.0, "y": 0.0, "radius": float(c)} for c in r]})
     sim = td.Simulation(sc)
