@@ -68,7 +68,7 @@ class Config:
     serial: bool = True  # the serial path (one thread); else the two-pass fields (team or parallel path)
     team: int = 0  # the two-pass fields: CPU threads of the team path (0: the parallel path, one launch per step)
     uniform: tuple = ()  # (name, value) pairs of the pair constants when all particles are alike
-    max_overlap: float = 0.5  # overlap / R* at which a contact stops the run
+    max_overlap: float = 1.0  # overlap / R* at which a contact stops the run
 
     @property
     def bonds(self) -> bool:
@@ -87,7 +87,7 @@ STATE = ("x", "v", "omega", "phi", "acc", "alpha", "x_ref", "nb_count", "nb_j", 
 # Fields that never travel to numpy: per-step scratch, and the cell grid (rebuilt from x).
 SCRATCH = ("x_new", "v_new", "omega_new", "phi_new", "cell_count", "cell_start", "particle_cell",
            "cell_particles", "pair_force", "pair_moment", "own_force", "own_moment", "c_f", "in_count", "in_owner",
-           "in_slot", "in_stale", "barrier_arrivals")
+           "in_slot", "in_stale", "barrier_arrivals", "ke_max")
 
 
 class Fields:
@@ -183,6 +183,7 @@ class Fields:
         add("overflow", ti.i32, (1,))
         add("bad", ti.i32, (1,))  # the lowest particle whose state went non-finite or too fast (n: none)
         add("deep", ti.i32, (1,))  # the lowest particle with an overlap over max_overlap x R* (n: none)
+        add("ke_max", real, (1,))  # J, Simulation.kinetic_energy_bound, set before each chunk (scratch)
         add("list_builds", ti.i32, (1,))  # neighbour-list rebuilds so far (LAMMPS's "Neighbor list builds")
         self._tree = fb.finalize()
         self.state_names = [nm for nm in STATE if nm in self.names]
@@ -524,6 +525,7 @@ def make_kernels(cfg: Config, f: Fields):
         if ti.static(use_gravity):
             force = mi * ti.Vector([gx, gy], dt=real)
         moment = ti.cast(0.0, real)
+        too_deep = 0  # some contact of the row is over max_overlap x R*
         for k in range(f.nb_count[i]):
             j = f.nb_j[i, k]
             overlap = 0.0
@@ -564,8 +566,8 @@ def make_kernels(cfg: Config, f: Fields):
                         if ti.static(cfg.shear_ratio < 0):
                             ratio = f.shear_ratio[i]
             if overlap > 0:
-                if overlap > max_overlap * R_star:  # about to pass through: stop (a rare path)
-                    ti.atomic_min(f.deep[0], i)
+                if overlap > max_overlap * R_star:  # about to pass through: the run stops
+                    too_deep = 1
                 tan = ti.Vector([-nrm[1], nrm[0]])
                 du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
                 e_s_old = 0.0
@@ -632,10 +634,12 @@ def make_kernels(cfg: Config, f: Fields):
                 f.b_fs[i, k] = f_s
                 force += -f_n * nrm - f_s * tan
                 moment += -Ri * f_s - m_b
+        if too_deep != 0:  # a rare path (an atomic inside the slot loop broke Vulkan's flags)
+            ti.atomic_min(f.deep[0], i)
         return force, moment
 
     @ti.func
-    def integrate(i, force, moment, dt, ke_max):
+    def integrate(i, force, moment, dt):
         """Semi-implicit Euler (eqs 2.4-2.5), or velocity Verlet (see dashpot_velocity). The serial
         path writes the new state to the *_new buffers (later rows still read time-t values),
         the parallel one in place (its forces are all computed before any particle moves)."""
@@ -652,7 +656,7 @@ def make_kernels(cfg: Config, f: Fields):
         # can supply, Simulation.kinetic_energy_bound: energy was created): note the lowest such
         # particle. NaN fails every comparison, so `not <` catches NaN and Inf. A rare path, so
         # its atomic costs nothing.
-        if not (f.mass[i] * v_next.dot(v_next) + f.inertia[i] * w_next * w_next < 2.0 * ke_max):
+        if not (f.mass[i] * v_next.dot(v_next) + f.inertia[i] * w_next * w_next < 2.0 * f.ke_max[0]):
             ti.atomic_min(f.bad[0], i)
         x_next = f.x[i] + ti.cast(v_next * dt, ti.f64)
         phi_next = f.phi[i] + ti.cast(w_next * dt, ti.f64)
@@ -671,7 +675,7 @@ def make_kernels(cfg: Config, f: Fields):
             f.moved_far[0] = 1  # every writer writes 1: no atomic (a shared atomic costs 15 %)
 
     @ti.func
-    def serial_step(dt, ke_max):
+    def serial_step(dt):
         """One step, rows in index order: when row i integrates, every j < i has added its share."""
         if f.rebuild[0] != 0:
             sort_into_cells()
@@ -683,7 +687,7 @@ def make_kernels(cfg: Config, f: Fields):
             moment += f.pair_moment[i]
             f.pair_force[i] = ti.Vector([0.0, 0.0], dt=real)
             f.pair_moment[i] = 0.0
-            integrate(i, force, moment, dt, ke_max)
+            integrate(i, force, moment, dt)
         for i in range(n):  # commit the double buffer
             f.x[i] = f.x_new[i]
             f.v[i] = f.v_new[i]
@@ -740,7 +744,7 @@ def make_kernels(cfg: Config, f: Fields):
             f.in_slot[j, b] = slot
 
     @ti.func
-    def gather_pass(i, dt, ke_max):
+    def gather_pass(i, dt):
         """Pass 2: particle i adds the shares of the pairs that lower-index particles own, and moves."""
         if relisting():
             sort_incoming(i)
@@ -753,7 +757,7 @@ def make_kernels(cfg: Config, f: Fields):
             share -= f.c_f[a, k]
             if ti.static(cfg.friction):
                 share_m += -f.radius[i] * f.c_fs[a, k]
-        integrate(i, f.own_force[i] + share, f.own_moment[i] + share_m, dt, ke_max)
+        integrate(i, f.own_force[i] + share, f.own_moment[i] + share_m, dt)
 
     @ti.func
     def update_flags():
@@ -764,13 +768,13 @@ def make_kernels(cfg: Config, f: Fields):
             f.in_stale[0] = 0
 
     @ti.kernel
-    def run_serial(steps: ti.i32, dt: real, ke_max: real):
+    def run_serial(steps: ti.i32, dt: real):
         ti.loop_config(serialize=True)
         for _ in range(steps):
-            serial_step(dt, ke_max)
+            serial_step(dt)
 
     @ti.kernel
-    def run_parallel(dt: real, ke_max: real):
+    def run_parallel(dt: real):
         """One step as five tasks of one launch: the cell sort (serial, at a rebuild), pass 1, the
         incoming lists posted (at a rebuild), pass 2 (all three parallel), the flags (serial)."""
         ti.loop_config(serialize=True)
@@ -783,7 +787,7 @@ def make_kernels(cfg: Config, f: Fields):
             if relisting():
                 post_incoming(i)
         for i in range(n):
-            gather_pass(i, dt, ke_max)
+            gather_pass(i, dt)
         ti.loop_config(serialize=True)
         for _ in range(1):
             update_flags()
@@ -807,7 +811,7 @@ def make_kernels(cfg: Config, f: Fields):
                 break
 
     @ti.kernel
-    def run_team(steps: ti.i32, dt: real, ke_max: real):
+    def run_team(steps: ti.i32, dt: real):
         """`steps` steps in one launch by a team of T CPU threads, each on its own share of the
         particles, meeting at spin barriers between the passes (as MPI ranks and OpenMP threads
         do): the threads are woken once per launch, not five times per step (a sleeping vCPU takes
@@ -841,7 +845,7 @@ def make_kernels(cfg: Config, f: Fields):
                         b += 1
                         barrier(b)
                     for i in range(lo, hi):
-                        gather_pass(i, dt, ke_max)
+                        gather_pass(i, dt)
                     b += 1
                     barrier(b)
                 if t == 0 and steps > 0:

@@ -111,9 +111,10 @@ class ContactSection:
     friction: float = 0.05  # Coulomb coefficient mu (paper Table 4.1)
     stiffness: Optional[float] = None  # N/m, for normal = "linear"
     shear_ratio: Optional[float] = None  # K_s / K_n; default Mindlin 2(1-nu)/(2-nu)
-    # overlap / R* at which a contact stops the run (InstabilityError): past it the particles are
-    # about to pass through each other (too fast for dt, or packed far too tightly)
-    max_overlap: float = 0.5
+    # overlap / R* at which a contact stops the run (InstabilityError), and above which a scene's
+    # particles are refused: half a radius for equal spheres, far past where Hertz holds and a step
+    # or two from passing through each other (too fast for dt, or packed far too tightly)
+    max_overlap: float = 1.0
 
     @property
     def reduced_mass(self) -> bool:
@@ -123,7 +124,7 @@ class ContactSection:
     def _check(self, err):
         if not self.max_overlap > 0:
             err("max_overlap", f"must be > 0 (got {self.max_overlap})",
-                "use 0.5 (overlap / R*; a large value turns the guard off)")
+                "use 1.0 (overlap / R*; a large value turns the guard off)")
         if self.normal == "linear" and self.stiffness is None:
             err("stiffness", "is required for normal = \"linear\"", "set stiffness = 1e3 (N/m)")
         if self.stiffness is not None:

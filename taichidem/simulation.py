@@ -172,6 +172,7 @@ class Simulation:
         self.time = 0.0  # s
         self.steps = 0
         self.regrows = 0
+        self._finite_blowup = False  # the last blow-up was an energy-bound one, not NaN/Inf (diagnosis)
         self.step_wall_s = 0.0  # wall time spent in step()
         fx, c = scene.effects, scene.contact
         n = b.n
@@ -290,6 +291,9 @@ class Simulation:
             flags = self.fields.read(["bad", "deep"])
             bad, deep = int(flags["bad"][0]), int(flags["deep"][0])
             if min(bad, deep) < self.config.n:
+                if bad < self.config.n:  # non-finite, or finite but over the energy bound?
+                    after = self.state()
+                    self._finite_blowup = bool(np.isfinite(after["v"][bad]).all() and np.isfinite(after["omega"][bad]))
                 self.fields.restore()
                 self.fields.write(self._clear_flags())
                 break
@@ -323,8 +327,11 @@ class Simulation:
                     depth, speed = d, float(np.linalg.norm(v[i]))
             cause = (f"particle {i} overlaps a neighbour by {depth:.2g} x R* (over [contact] max_overlap = "
                      f"{self.config.max_overlap:g}), closing at {speed:.3g} m/s, {speed * dt:.3g} m per step of "
-                     f"{dt:.3g} s: the particles are about to pass through each other; lower dt (\"auto\" "
-                     f"accounts for the initial speeds), slow the particles, or start them apart")
+                     f"{dt:.3g} s: the particles are about to pass through each other; ")
+            if dt > crit:
+                cause += f"dt = {dt:.3g} s is {dt / crit:.2g} x the critical estimate {crit:.3g} s: lower dt (or use \"auto\")"
+            else:
+                cause += "lower dt (\"auto\" accounts for the initial speeds), slow the particles, or start them apart"
             x = st["x"][i]
             msg = (f"{self.scene.name}: a contact went too deep at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
                    f"particle {i} at ({x[0]:.4g}, {x[1]:.4g}) m; likely cause: {cause}")
@@ -340,20 +347,24 @@ class Simulation:
             cause = (f"dt = {dt:.3g} s ({dt / crit:.2g} x the critical estimate) is too large for the stiffest "
                      f"contact or bond here: lower dt")
         x, v = st["x"][i], float(np.linalg.norm(st["v"][i]))
-        msg = (f"{self.scene.name}: the state went non-finite or faster than energy allows at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
+        what = ("a particle gained more kinetic energy than the whole scene holds" if self._finite_blowup
+                else "the state went non-finite")
+        self._finite_blowup = False
+        msg = (f"{self.scene.name}: {what} at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
                f"first at particle {i} (at ({x[0]:.4g}, {x[1]:.4g}) m, {v:.3g} m/s the step before); "
                f"likely cause: {cause}")
         return InstabilityError(msg, self.steps + 1, self.time + dt, i, cause)
 
     def _launch(self, k: int, dt: float):
-        ke_max = self.kinetic_energy_bound(self.time + k * dt)
+        # the energy guard's bound, at the chunk's end (a field written once per chunk)
+        self.fields.ke_max[0] = self.kinetic_energy_bound(self.time + k * dt)
         if self.path == "serial":
-            self.kernels.run_serial(k, dt, ke_max)
+            self.kernels.run_serial(k, dt)
         elif self.path == "team":
-            self.kernels.run_team(k, dt, ke_max)
+            self.kernels.run_team(k, dt)
         else:
             for _ in range(k):
-                self.kernels.run_parallel(dt, ke_max)
+                self.kernels.run_parallel(dt)
 
     def _regrow(self, slots: int):
         import dataclasses
