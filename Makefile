@@ -26,10 +26,10 @@ vulkan:
 	  || echo "note: installing mesa-vulkan-drivers failed: rendering is unavailable, the rest works"; \
 	else echo "note: no Vulkan driver and no apt-get: rendering is unavailable (install a Vulkan driver)"; fi
 
-# the paper's two cases (spheres, then clusters), through the paper's protocol
+# the paper's two cases (spheres, then clusters), through the paper's protocol (each run replaces the last: --overwrite)
 demo: install
-	$(BIN)/taichidem run scenes/case1_spheres.toml
-	$(BIN)/taichidem run scenes/case2_clusters.toml
+	$(BIN)/taichidem run scenes/case1_spheres.toml --overwrite
+	$(BIN)/taichidem run scenes/case2_clusters.toml --overwrite
 	$(BIN)/taichidem compare outputs/case1_spheres outputs/case2_clusters
 
 test: $(BIN)/python vulkan
