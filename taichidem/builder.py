@@ -804,7 +804,7 @@ def field_bytes(n: int, slots: int = SLOTS, bond_slots: int = 0, n_walls: int = 
     per += 2 * r * S * 2 if friction else 0  # c_es, c_fs (+ backups)
     per += 3 * r * 2 if verlet else 0  # acc, alpha (+ backups)
     per += 4 + 4 * B + r * B + 4 * r * B * 2 if B else 0  # b_count, b_j, b_length; b_es, b_em, b_fn, b_fs (+ backups)
-    flags = 4 * (2 + 2 + 1 + 1 + 1 + 2) + (0 if serial else 12)
+    flags = 4 * (2 + 2 + 1 + 1 + 1 + 2) + r + (0 if serial else 12)  # ... and ke_max
     return n * per + 8 * ncell + max(n_walls, 1) * (16 + 2 * r + 4) + flags
 
 

@@ -189,7 +189,8 @@ def _load_checkpoint(out: Path, arch: str):
     if "protocol" not in sim.loaded_extra:
         raise SceneError(str(path), "<file>", "holds a state but no protocol progress",
                          "resume from a checkpoint.npz that a run wrote")
-    check_progress(sim.scene, sim.loaded_extra["protocol"], str(path), sim.config.n)
+    check_progress(sim.scene, sim.loaded_extra["protocol"], str(path), sim.config.n, sim.dt)
+    builder.validate(sim.scene, sim.bodies)  # the scene it carries, as a new run's would be
     mine = sim.loaded_extra["protocol"].get("run_id")
     try:
         folder = json.loads((out / "run.json").read_text()).get("run_id") if (out / "run.json").exists() else None
@@ -235,11 +236,14 @@ def cmd_compare(args) -> int:
             runs.append(json.loads(path.read_text()))
         except (OSError, ValueError) as e:
             raise SceneError(str(path), "<file>", f"cannot be read ({e})", "run the scene first: taichidem run SCENE")
-        need = [k for k, _ in COMPARED[:8]]
-        missing = [k for k in need if not isinstance(runs[-1], dict) or not isinstance(runs[-1].get(k), (int, float))]
-        if missing:
-            raise SceneError(str(path), missing[0], "is missing or not a number (the summary of an unfinished or "
-                             "older run?)", "run the scene again: taichidem run SCENE --overwrite")
+        s = runs[-1]
+        need = {k for k, _ in COMPARED[:8]}
+        bad = [k for k, fmt in COMPARED if (k in need and not isinstance(s, dict)) or (
+            isinstance(s, dict) and (k in s or k in need) and (
+                not isinstance(s.get(k), int if fmt == "{:d}" else (int, float)) or isinstance(s.get(k), bool)))]
+        if bad:
+            raise SceneError(str(path), bad[0], "is missing or not a number of the right kind (the summary of an "
+                             "unfinished, older or edited run?)", "run the scene again: taichidem run SCENE --overwrite")
     labels = [Path(args.run_a).name, Path(args.run_b).name]
     text, _ = compare_runs(runs[0], runs[1], *labels)
     out = Path(args.out)

@@ -13,7 +13,7 @@ import io
 import json
 import math
 import os
-import shutil
+import re
 import signal
 import time as _time
 import uuid
@@ -29,6 +29,9 @@ from .simulation import InstabilityError
 RUN_FILES = ("run.json", "summary.json", "history.csv", "initial.npz", "final.npz", "checkpoint.npz",
              "last_good.npz", "collapse.mp4", "collapse.gif", "skeleton.mp4", "initial.png", "final.png",
              "skeleton.png", "frames")
+# A folder holds a run (whose files --overwrite may remove) when it has one of these.
+RUN_MARKERS = ("run.json", "summary.json", "checkpoint.npz", "final.npz")
+FRAME_NAME = re.compile(r"\.?(collapse|skeleton)_\d{5}\.png(\.tmp)?")
 # The signals that end a run with a checkpoint: Ctrl-C, a batch scheduler or `timeout`, a closed terminal.
 STOP_SIGNALS = tuple(getattr(signal, nm) for nm in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, nm))
 
@@ -162,6 +165,10 @@ def prepare_folder(out, scene, overwrite: bool = False):
     if old and not overwrite:
         raise SceneError(str(out), "--out", f"holds an earlier run ({', '.join(old)})",
                          f"pass --overwrite to replace it, --resume {out} to continue it, or --out another folder")
+    if old and not any((out / nm).exists() for nm in RUN_MARKERS):
+        raise SceneError(str(out), "--out", f"holds files named as a run's outputs ({', '.join(old)}) but no run "
+                         f"({' or '.join(RUN_MARKERS)}): --overwrite removes only a run's own files",
+                         "give another --out, or move those files")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".write_test_{os.getpid()}"
@@ -172,13 +179,24 @@ def prepare_folder(out, scene, overwrite: bool = False):
                          "give a writable folder with free space") from None
     for nm in old:
         target = out / nm
-        shutil.rmtree(target) if target.is_dir() else target.unlink()
+        if target.is_dir():  # frames/: only the frames a run writes, then the folder if empty
+            for png in target.iterdir():
+                if FRAME_NAME.fullmatch(png.name):
+                    png.unlink()
+            if not any(target.iterdir()):
+                target.rmdir()
+        else:
+            target.unlink()
 
 
-def check_progress(scene, state, source: str, n: int):
-    """A checkpoint's protocol progress must fit its scene (phase index, steps done, history rows,
-    initial state): else a SceneError naming the file (an edited or foreign checkpoint)."""
+def check_progress(scene, state, source: str, n: int, dt: float):
+    """A checkpoint's protocol progress must fit its scene (phase index, steps done at the
+    checkpoint's dt, history rows, initial state): else a SceneError naming the file (an edited or
+    foreign checkpoint)."""
     from .scene import SceneError
+
+    def max_steps(k):
+        return max(1, round(scene.run_phases()[k].duration / dt))
 
     def bad(what):
         return SceneError(source, "<file>", f"is not a checkpoint this run can continue: its protocol progress "
@@ -190,8 +208,8 @@ def check_progress(scene, state, source: str, n: int):
     phase, done = state.get("phase"), state.get("done")
     if not isinstance(phase, int) or isinstance(phase, bool) or not 0 <= phase < len(phases):
         raise bad(f"a phase index {phase!r} outside 0..{len(phases) - 1}")
-    if done is not None and (not isinstance(done, int) or isinstance(done, bool) or done < 0):
-        raise bad(f"a step count {done!r} that is not one")
+    if done is not None and (not isinstance(done, int) or isinstance(done, bool) or not 0 <= done <= max_steps(phase)):
+        raise bad(f"a step count {done!r} outside 0..{max_steps(phase)} in phase {phase}")
     t = state.get("t_start", 0.0)
     if not isinstance(t, (int, float)) or not math.isfinite(t):
         raise bad(f"a phase start time {t!r}")

@@ -456,9 +456,14 @@ class Simulation:
         meta = {"scene": self.scene.raw, "scene_name": self.scene.name, "source": self.scene.source,
                 "time": self.time, "steps": self.steps, "dt": self.dt, "precision": self.precision,
                 "slots": self.config.slots, "half_lists": True, "extra": extra or {}}
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
-        tmp.replace(path)  # atomic: a crash never leaves a half-written checkpoint
+        tmp = path.with_name(f".{path.name}.tmp")  # the name protocol.run_files knows
+        try:
+            with open(tmp, "wb") as fh:  # a file object: numpy adds no .npz to the name
+                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+            os.replace(tmp, path)  # atomic: a crash never leaves a half-written checkpoint
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
     @classmethod
     def load(cls, path, arch: str = "cpu", kernel_path: str | None = None) -> "Simulation":

@@ -180,8 +180,9 @@ def test_boulder_1000_times_heavier_does_not_tunnel_through_the_bed():
     # it sinks into the loose bed, pushing the spheres aside (granular, not numerical: with
     # mu = 0.3 it reaches within 0.1 R of the floor), but never through the floor itself, and it
     # pushes no bed sphere through the floor either
-    margin("boulder on a bed", "its bottom above the floor at rest / R_small", bottom / R, -0.5)
-    assert bottom > -0.5 * R
+    # at most its own resting overlap with the floor (Hertz under its weight at 2/3 E*: 0.055 R)
+    margin("boulder on a bed", "its bottom above the floor at rest / R_small", bottom / R, -0.1)
+    assert bottom > -0.1 * R
     bed = np.arange(len(b.radius)) != boulder
     assert np.all(st["x"][bed, 1] > 0.5 * R)
     assert sim.kinetic_energy() < b.mass[boulder] * G * 0.03  # no more energy than the drop gave
