@@ -52,6 +52,8 @@ class Bodies:
     wall_point: np.ndarray  # (W, 2) m
     wall_normal: np.ndarray  # (W, 2) unit
     wall_names: tuple
+    wall_friction: np.ndarray = None  # (W,) the wall-particle Coulomb coefficient
+    fixed: np.ndarray = None  # (N,) bool: never moves (a bed grain)
     # where the particles come from: (scene key, first, end) for the [[particles]] and each generator
     origins: tuple = ()
 
@@ -91,8 +93,13 @@ def build(scene: Scene) -> Bodies:
     mats = [np.array([scene.material_index(p.material) for p in P], dtype=np.int32)]
     clus = [np.array(clus, dtype=np.int32)]
     origins = [("particles", 0, len(P))]
+    fixed = [np.array([p.fixed for p in P], dtype=bool)]
     for k, g in enumerate(scene.generators):
-        gx, gv, gr, gc, gphi = _pour(g, rng, scene.source, f"generators[{k}]", next_cluster)
+        if g.lining is not None:
+            gx, gv, gr, gc, gphi = _lining(g, scene, f"generators[{k}]")
+        else:
+            gx, gv, gr, gc, gphi = _pour(g, rng, scene.source, f"generators[{k}]", next_cluster)
+        fixed.append(np.full(len(gr), g.lining is not None))
         xs.append(gx); vs.append(gv); rs.append(gr); clus.append(gc); phis.append(gphi)
         omegas.append(np.zeros(len(gr))); mats.append(np.full(len(gr), scene.material_index(g.material), np.int32))
         origins.append((f"generators[{k}]", origins[-1][2], origins[-1][2] + len(gr)))
@@ -120,7 +127,33 @@ def build(scene: Scene) -> Bodies:
         mass=mass, inertia=inertia, material=material, compliance=compliance, shear_ratio=2 * (1 - nu) / (2 - nu),
         cluster=cluster, bonds=bonds, bond_length=lengths, wall_point=_wall_points(scene),
         wall_normal=unit_normals([w.normal for w in scene.walls]), wall_names=tuple(w.name for w in scene.walls),
-        origins=tuple(origins))
+        wall_friction=np.array([scene.contact.friction if w.friction is None else w.friction for w in scene.walls],
+                               dtype=np.float64),
+        fixed=np.concatenate(fixed), origins=tuple(origins))
+
+
+def _lining(g, scene: Scene, where: str):
+    """A generator's grains lining the wall g.lining: g.count spheres of radius R in one row,
+    touching the wall (centres R from it) and each other at pitch 2 R spacing, starting at the
+    region's first corner projected on the wall and running along it towards the second; at rest,
+    fixed. Returns x, v, radius, cluster, phi (as `_pour`)."""
+    w = [wl.name for wl in scene.walls].index(g.lining)
+    p = np.array(scene.walls[w].point, dtype=np.float64)
+    n = unit_normals([scene.walls[w].normal])[0]
+    t = np.array([-n[1], n[0]])
+    (a, b) = (np.array(c, dtype=np.float64) for c in g.region)
+    s0, s1 = float((a - p) @ t), float((b - p) @ t)
+    step = 2.0 * g.radius * g.spacing * (1.0 if s1 >= s0 else -1.0)
+    span = abs(s1 - s0)
+    if 2.0 * g.radius + (g.count - 1) * abs(step) > span * (1 + 1e-12):
+        fit = int((span - 2.0 * g.radius) // abs(step)) + 1 if span >= 2 * g.radius else 0
+        raise SceneError(scene.source, f"{where}.count", f"{g.count} grains of pitch {abs(step):.4g} m do not fit "
+                         f"along {g.lining!r} within the region ({span:.4g} m: {fit} fit)",
+                         f"lower count to {fit} or widen the region")
+    first = s0 + (g.radius if step > 0 else -g.radius)
+    x = p + np.outer(first + step * np.arange(g.count), t) + g.radius * n
+    m = g.count
+    return x, np.zeros((m, 2)), np.full(m, float(g.radius)), np.full(m, -1, np.int32), np.zeros(m)
 
 
 def _wall_points(scene: Scene) -> np.ndarray:
@@ -805,7 +838,7 @@ def field_bytes(n: int, slots: int = SLOTS, bond_slots: int = 0, n_walls: int = 
     per += 3 * r * 2 if verlet else 0  # acc, alpha (+ backups)
     per += 4 + 4 * B + r * B + 4 * r * B * 2 if B else 0  # b_count, b_j, b_length; b_es, b_em, b_fn, b_fs (+ backups)
     flags = 4 * (2 + 2 + 1 + 1 + 1 + 2) + r + (0 if serial else 12)  # ... and ke_max
-    return n * per + 8 * ncell + max(n_walls, 1) * (16 + 2 * r + 4) + flags
+    return n * per + 8 * ncell + max(n_walls, 1) * (16 + 2 * r + 4 + r) + flags  # walls: point, normal, on, mu
 
 
 def estimated_particles(scene: Scene) -> int:

@@ -128,9 +128,10 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             return c.shear_ratio
         return mindlin[ka] if kb is None else 0.5 * (mindlin[ka] + mindlin[kb])
 
-    def coeffs(Es, ratio, wall, nu):
-        """The model words of one pair_coeff / wall fix: normal, damping, tangential."""
-        mu = c.friction if fx.friction else 0.0
+    def coeffs(Es, ratio, wall, nu, mu_contact=None):
+        """The model words of one pair_coeff / wall fix: normal, damping, tangential (mu_contact:
+        a wall's own friction coefficient; default [contact] friction)."""
+        mu = (c.friction if mu_contact is None else mu_contact) if fx.friction else 0.0
         if fx.damping and c.damping == "restitution":
             beta = restitution_beta(c.normal, c.restitution)
             # taichidem's pair dashpot mass: the harmonic mean (2 x LAMMPS's reduced m_eff) or the
@@ -155,7 +156,7 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             # K_n / a: 2 E* (hertz, the tangent); the paper law's secant 4/3 E*
             kt = ratio * (2.0 if c.normal == "hertz" else 4.0 / 3.0) * Es
             tang = f"mindlin/force {_f(kt)} {_f(math.sqrt(ratio))} {_f(mu)}"
-        if not fx.friction or c.friction == 0:
+        if mu == 0:
             tang = "linear_nohistory 0 0"
         return f"{normal} damping {damp[0]} tangential {tang} limit_damping"
 
@@ -168,7 +169,8 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
             # types the written E and nu are those that give taichidem's E* (nu the mean)
             nu = ma.poisson_ratio if a == bb else 0.5 * (ma.poisson_ratio + mb.poisson_ratio)
             pair_lines.append(f"pair_coeff {a + 1} {bb + 1} {coeffs(e_star(a, bb), shear_ratio(a, bb), False, nu)}")
-    wall_coeffs = {k: coeffs(e_star(k), shear_ratio(k), True, m.poisson_ratio) for k, m in enumerate(mats)}
+    wall_coeffs = {(w, k): coeffs(e_star(k), shear_ratio(k), True, m.poisson_ratio, float(b.wall_friction[w]))
+                   for w in range(len(b.wall_names)) for k, m in enumerate(mats)}
     unmapped += sorted(set(weak))
     lines = [f"# LAMMPS input deck written by taichidem export lammps (for LAMMPS {LAMMPS_VERSION})",
              f"# scene {scene.name} ({scene.source}): {b.n} particles, {len(b.wall_names)} walls"]
@@ -189,14 +191,21 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
         for k, m in enumerate(mats):
             style = "wall/gran" if plane else "wall/gran/region"
             lines.append(f"fix wall_{name}_{k + 1} mat{k + 1} {style} granular "
-                         f"{wall_coeffs[k]} {plane or f'region wall_{name}'}")
+                         f"{wall_coeffs[w, k]} {plane or f'region wall_{name}'}")
     rot = fx.rotation
-    lines.append("fix integrate all " + ("nve/sphere" + (" disc" if sim.inertia == "disk" else "") if rot else "nve"))
+    moving = "all"
+    if b.fixed.any():  # a fixed bed: its atoms are never integrated and feel no gravity
+        ids = np.flatnonzero(b.fixed) + 1
+        cuts = np.flatnonzero(np.diff(ids) != 1) + 1
+        ranges = [f"{r[0]}:{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in np.split(ids, cuts)]
+        lines += [f"group fixed id {' '.join(ranges)}", "group moving subtract all fixed"]
+        moving = "moving"
+    lines.append(f"fix integrate {moving} " + ("nve/sphere" + (" disc" if sim.inertia == "disk" else "") if rot else "nve"))
     lines.append("fix plane all enforce2d")
     g = sim.gravity if fx.gravity else (0.0, 0.0)
     gmag = math.hypot(*g)
     if gmag > 0:
-        lines.append(f"fix gravity all gravity {_f(gmag)} vector {_f(g[0] / gmag)} {_f(g[1] / gmag)} 0")
+        lines.append(f"fix gravity {moving} gravity {_f(gmag)} vector {_f(g[0] / gmag)} {_f(g[1] / gmag)} 0")
     lines += ["variable speed atom sqrt(vx*vx+vy*vy)", "compute vmax all reduce max v_speed",
               "variable vmax equal c_vmax", "thermo_style custom step time ke c_vmax", "thermo 10000",
               # after thermo_style, which resets it: a particle leaving the domain is dropped

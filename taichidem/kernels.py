@@ -176,6 +176,7 @@ class Fields:
         add("w_point", ti.f64, (W,), vec=True)
         add("w_normal", real, (W,), vec=True)
         add("w_on", ti.i32, (W,))
+        add("w_mu", real, (W,))  # the wall-particle friction coefficient
         # flags: rebuild the lists next step; some particle moved over skin/2 since the last
         # rebuild; the longest list seen (> slots: overflow); the first non-finite particle
         add("rebuild", ti.i32, (1,))
@@ -367,7 +368,7 @@ def make_kernels(cfg: Config, f: Fields):
         return w
 
     @ti.func
-    def contact_law(overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, E_star, R_star, m_d, ratio, sqrt_ratio):
+    def contact_law(overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, E_star, R_star, m_d, ratio, sqrt_ratio, mu):
         """Normal and shear force of an ordinary contact (eqs 2.10-2.21).
         du_n, du_s: relative displacement increments over the step (eqs 2.10-2.11, approach
         positive); v_n, v_s: the relative velocities the dashpots see; ratio = K_s / K_n.
@@ -389,7 +390,7 @@ def make_kernels(cfg: Config, f: Fields):
             d_s = 0.0
             if ti.static(damp != "none"):
                 d_s = sqrt_ratio * eta_n * v_s  # eta ~ sqrt(K): eta_s = sqrt(K_s / K_n) eta_n
-            fe = laws.coulomb(e_s, d_s, cfg.mu, f_n)
+            fe = laws.coulomb(e_s, d_s, mu, f_n)
             f_s = fe[0]
             e_s = fe[1]
         return f_n, f_s, e_n, e_s
@@ -534,6 +535,7 @@ def make_kernels(cfg: Config, f: Fields):
             R_star = 0.0
             m_d = 0.0
             ratio = ti.cast(cfg.shear_ratio, real)
+            mu = ti.cast(cfg.mu, real)  # between particles; a wall has its own
             if j >= 0:
                 d = ti.cast(f.x[j] - xi, real)
                 rsum = Ri + f.radius[j]
@@ -554,6 +556,7 @@ def make_kernels(cfg: Config, f: Fields):
                             ratio = 0.5 * (f.shear_ratio[i] + f.shear_ratio[j])
             else:  # a wall: infinite mass and radius, at rest; R* = R_i, E* = 1 / compliance_i
                 w = -1 - j
+                mu = f.w_mu[w]
                 if f.w_on[w] != 0:
                     overlap = Ri - ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w])
                     nrm = -f.w_normal[w]
@@ -577,7 +580,7 @@ def make_kernels(cfg: Config, f: Fields):
                 if ti.static(uniform):
                     sqrt_ratio = ti.sqrt(U.ratio) if j >= 0 else ti.sqrt(U.ratio_wall)
                 f_n, f_s, e_n, e_s = contact_law(overlap, du_n, du_s, v_n, v_s, f.c_en[i, k], e_s_old, E_star,
-                                                 R_star, m_d, ratio, sqrt_ratio)
+                                                 R_star, m_d, ratio, sqrt_ratio, mu)
                 F = -f_n * nrm - f_s * tan  # on i; on j: -F
                 force += F
                 moment += -Ri * f_s

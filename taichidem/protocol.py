@@ -50,14 +50,16 @@ def initial_phase_index(scene) -> int:
     return -1
 
 
-def choose_probe(state) -> int:
-    """The particle at the bottom centre of the mass: among those within one diameter of the
-    lowest, the one nearest the mass's mid-x (paper figs 4.6/4.7)."""
+def choose_probe(state, free=None) -> int:
+    """The particle at the bottom centre of the mass: among the free particles (not a fixed bed's)
+    within one diameter of the lowest, the one nearest the mass's mid-x (paper figs 4.6/4.7)."""
     x, R = state["x"], state["radius"]
+    ids = np.arange(len(R)) if free is None else np.flatnonzero(free)
+    x, R = x[ids], R[ids]
     bottom = x[:, 1] - R
     low = np.flatnonzero(bottom <= bottom.min() + 2 * R.max())
     mid = 0.5 * ((x[:, 0] - R).min() + (x[:, 0] + R).max())
-    return int(low[np.argmin(np.abs(x[low, 0] - mid))])
+    return int(ids[low[np.argmin(np.abs(x[low, 0] - mid))]])
 
 
 def probe_forces(contacts, probe: int):
@@ -83,19 +85,26 @@ def box_sides(scene, left, right):
     return left, right
 
 
-def mass_extent(state):
+def mass_extent(state, free=None):
     x, R = state["x"], state["radius"]
+    if free is not None:
+        x, R = x[free], R[free]
     return float((x[:, 0] - R).min()), float((x[:, 0] + R).max()), float((x[:, 1] + R).max())
 
 
 def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
-    """The summary.json numbers (SI units in the names)."""
+    """The summary.json numbers (SI units in the names). Fixed grains (a bed) are part of the
+    boundary, not of the mass: heights, runouts, speeds and the coordination number are the free
+    particles'; a contact with a fixed grain counts with the wall contacts."""
     s, c = sim.state(), sim.contacts()
-    n = sim.config.n
+    free = ~sim.bodies.fixed
+    n = int(free.sum())
+    s = {k: (a[free] if isinstance(a, np.ndarray) and len(a) == len(free) else a) for k, a in s.items()}
     speed = np.linalg.norm(s["v"], axis=1)
     rest = speed < rest_speed
     x, R = s["x"], s["radius"]
-    pp = (c["j"] >= 0) & ~c["bonded"]
+    on_free = free[c["i"]] & (c["j"] >= 0) & free[np.maximum(c["j"], 0)]
+    pp = on_free & ~c["bonded"]
     fn = c["normal_force"][~c["bonded"]]
     out = {
         "scene": sim.scene.name, "particles": n,
@@ -105,12 +114,13 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
         "kernel_path": sim.path,
         "normal_model": sim.config.normal, "damping": sim.config.damping,
         "final_height_m": float((x[:, 1] + R).max()),
-        "contacts": int(pp.sum()), "wall_contacts": int((c["j"] < 0).sum()),
+        "contacts": int(pp.sum()), "wall_contacts": int((~on_free & ~c["bonded"]).sum()),
+        "fixed_particles": int((~free).sum()),
         # 2 x (particle-particle contacts, bonds excluded) / particles
         "coordination_number": float(2 * pp.sum() / n) if n else 0.0,
         "mean_normal_force_N": float(fn.mean()) if len(fn) else 0.0,
         "max_normal_force_N": float(fn.max()) if len(fn) else 0.0,
-        "kinetic_energy_J": sim.kinetic_energy(s), "max_speed_m_s": float(speed.max()),
+        "kinetic_energy_J": sim.kinetic_energy(), "max_speed_m_s": float(speed.max()) if n else 0.0,
         "moving_particles": int((~rest).sum()), "slot_regrows": sim.regrows,
         "particles_outside_domain": int(outside_domain(sim, x)),
     }
@@ -360,9 +370,10 @@ class _Run:
     def mark_initial(self):
         sim, scene, out, rec = self.sim, self.scene, self.out, self.rec
         st = sim.state()
-        left, right, height = mass_extent(st)
+        free = ~sim.bodies.fixed
+        left, right, height = mass_extent(st, free)
         left, right = box_sides(scene, left, right)
-        self.probe = choose_probe(st)
+        self.probe = choose_probe(st, free)
         self.initial = {"left_m": left, "right_m": right, "height_m": height, "probe": self.probe,
                         "time_s": sim.time}
         if out is not None:

@@ -234,6 +234,7 @@ class Particle:
     omega: float = 0.0  # rad/s
     material: str = ""
     cluster: int = -1  # >= 0: members of one cluster that touch are bonded
+    fixed: bool = False  # never moves (a grain of a rough bed); contacts like any other grain
 
     def _check(self, err):
         _positive(err, self, "radius")
@@ -245,10 +246,13 @@ class Wall:
     name: str = ""
     point: Vec2 = (0.0, 0.0)  # m, a point on the wall
     normal: Vec2 = (0.0, 1.0)  # points into the half-plane where particles live
+    friction: Optional[float] = None  # wall-particle Coulomb coefficient; default [contact] friction
 
     def _check(self, err):
         if not self.name:
             err("name", "is missing", "give each wall a name such as \"floor\"")
+        if self.friction is not None and self.friction < 0:
+            err("friction", f"must be >= 0 (got {self.friction})", "use e.g. 0.5, or remove it for [contact] friction")
         if self.normal[0] == 0 and self.normal[1] == 0:  # any other length is normalised (builder)
             err("normal", "must not be zero", "give a direction such as [0, 1]")
 
@@ -269,6 +273,9 @@ class Generator:
     spacing: float = 1.05  # lattice pitch / grain diameter
     jitter: float = 0.5  # random shift, as a fraction of the free gap
     speed: float = 0.0  # m/s, random initial speed scale
+    # a wall's name: the grains line that wall instead, `count` fixed spheres in one row touching
+    # it and each other (pitch 2 R spacing), from the region's first corner along the wall: a rough bed
+    lining: Optional[str] = None
 
     def _check(self, err):
         if not 1 <= self.count <= MAX_GRAINS:
@@ -409,6 +416,12 @@ class Scene:
         wall_names = [w.name for w in self.walls]
         if len(set(wall_names)) != len(wall_names):
             raise SceneError(src, "walls", "two walls share a name", "give each a unique name")
+        for k, g in enumerate(self.generators):
+            if g.lining is not None and g.lining not in wall_names:
+                raise SceneError(src, f"generators[{k}].lining", f"unknown wall {g.lining!r}", f"use one of {wall_names}")
+            if g.lining is not None and g.kind != "spheres":
+                raise SceneError(src, f"generators[{k}].lining", "lines a wall with spheres only",
+                                 "set kind = \"spheres\" (or remove lining)")
         for k, ph in enumerate(self.phases):
             for w in ph.remove_walls:
                 if w not in wall_names:

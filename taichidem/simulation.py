@@ -200,7 +200,8 @@ class Simulation:
             mu=c.friction, k_linear=float(c.stiffness or 0.0),
             shear_ratio=-1.0 if c.shear_ratio is None else c.shear_ratio,  # < 0: Mindlin per particle
             gravity=tuple(scene.simulation.gravity) if fx.gravity else (0.0, 0.0),
-            friction=fx.friction and c.friction > 0, rotation=fx.rotation, integrator=scene.simulation.integrator,
+            friction=fx.friction and (c.friction > 0 or bool(np.any(b.wall_friction > 0))), rotation=fx.rotation,
+            integrator=scene.simulation.integrator,
             bond_kn=builder.default_bond_stiffness(scene, b) if use_bonds else 0.0, bond_shear_ratio=bond_ratio,
             bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0,
             serial=path == "serial", team=cpu_threads() if path == "team" else 0,
@@ -219,12 +220,13 @@ class Simulation:
         b, cfg = self.bodies, self.config
         up = {name: getattr(b, name) for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia",
                                                    "compliance", "shear_ratio", "cluster")}
-        up.update(inv_mass=1.0 / b.mass, inv_inertia=1.0 / b.inertia, rebuild=np.ones(1), bad=np.full(1, cfg.n),
-                  deep=np.full(1, cfg.n))
+        free = ~b.fixed  # a fixed grain: no inverse mass or inertia, so no force moves it (gravity neither)
+        up.update(inv_mass=free / b.mass, inv_inertia=free / b.inertia, rebuild=np.ones(1), bad=np.full(1, cfg.n),
+                  deep=np.full(1, cfg.n), v=b.v * free[:, None], omega=b.omega * free)
         if not cfg.rotation:  # rotation off: no spin at all, not even an initial one
             up["omega"] = np.zeros(cfg.n)
         if cfg.n_walls:
-            up.update(w_point=b.wall_point, w_normal=b.wall_normal, w_on=np.ones(cfg.n_walls))
+            up.update(w_point=b.wall_point, w_normal=b.wall_normal, w_on=np.ones(cfg.n_walls), w_mu=b.wall_friction)
         if cfg.bonds:
             n, B = cfg.n, cfg.bond_slots
             bj = -np.ones((n, B), dtype=np.int32); bl = np.zeros((n, B)); cnt = np.zeros(n, dtype=np.int32)

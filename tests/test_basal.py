@@ -1,0 +1,120 @@
+"""The basal condition as a scene choice: a wall's own friction, fixed grains, a bed lining a wall."""
+import math
+
+import numpy as np
+import pytest
+
+import taichidem as td
+from taichidem import builder
+from taichidem.cli import main
+
+from conftest import R, SOIL, e_star_pair, mass
+
+G = 9.81
+
+
+def floor_scene(particles, wall_friction=0.4, contact_friction=0.05, generators=(), rotation=False, dt=1e-6):
+    d = {"simulation": {"dt": dt, "precision": "f64"},
+         "domain": {"min": [-0.05, -0.01], "max": [0.05, 0.05]},
+         "contact": {"normal": "hertz", "friction": contact_friction},
+         "effects": {"rotation": rotation},
+         "materials": [SOIL],
+         "walls": [{"name": "floor", "point": [0.0, 0.0], "normal": [0.0, 1.0], "friction": wall_friction},
+                   {"name": "left", "point": [-0.04, 0.0], "normal": [1.0, 0.0]}],
+         "particles": [{"radius": R, "material": "soil", **p} for p in particles]}
+    if generators:
+        d["generators"] = list(generators)
+    return td.Scene.from_dict(d)
+
+
+@pytest.mark.parametrize("mu_wall", [0.0, 0.4, 0.8])
+def test_a_block_slides_on_a_floor_with_the_floors_own_friction(mu_wall):
+    # rotation off: a sliding particle is a block; on the floor its deceleration is mu_wall g exactly,
+    # whatever the particles' [contact] friction (0.05)
+    sim = td.Simulation(floor_scene([{"x": 0.0, "y": 0.999 * R}], wall_friction=mu_wall))
+    sim.step(20000)  # settle on the floor: f_n = m g
+    v = sim.state()["v"]
+    sim.fields.write({"v": np.array([[0.2, v[0, 1]]])})
+    sim.step(1)
+    v0 = sim.state()["v"][0, 0]
+    sim.step(5000)
+    v1 = sim.state()["v"][0, 0]
+    assert (v0 - v1) / (5000 * 1e-6) == pytest.approx(mu_wall * G, rel=1e-9, abs=1e-9)
+    c = sim.contacts()
+    assert c["j"][0] == -1 and abs(c["shear_force"][0]) == pytest.approx(mu_wall * c["normal_force"][0], rel=1e-12,
+                                                                            abs=1e-15)
+
+
+def test_the_walls_friction_defaults_to_the_contacts():
+    sc = td.Scene.from_dict({**floor_scene([{"x": 0.0, "y": R}]).raw,
+                             "walls": [{"name": "floor", "point": [0.0, 0.0], "normal": [0.0, 1.0]}]})
+    assert builder.build(sc).wall_friction.tolist() == [0.05]
+    with pytest.raises(td.SceneError, match="friction"):
+        td.Scene.from_dict({**sc.raw, "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1], "friction": -1}]})
+
+
+def test_a_grain_rests_on_two_fixed_grains_at_the_hertz_height():
+    # two fixed grains touching, a free one dropped onto the gap: it comes to rest centred, its two
+    # contacts at 30 degrees from the vertical each carrying m g / (2 cos 30) (Hertz: the overlap
+    # (3 F / (4 E* sqrt(R*)))^(2/3)), and the fixed grains never move at all. Frictionless grains:
+    # with friction the shear springs loaded while settling make the rest state path-dependent
+    fixed = [{"x": -R, "y": 0.02, "fixed": True}, {"x": R, "y": 0.02, "fixed": True}]
+    sim = td.Simulation(floor_scene(fixed + [{"x": 0.0, "y": 0.02 + math.sqrt(3) * R + 1e-4}], dt=2e-6,
+                                    rotation=True, contact_friction=0.0))
+    x0 = sim.state()["x"][:2].copy()
+    sim.step(150000)  # 0.3 s
+    st = sim.state()
+    assert np.array_equal(st["x"][:2], x0) and not st["v"][:2].any() and not st["omega"][:2].any()
+    F = mass() * G / (2 * math.cos(math.pi / 6))
+    delta = (3 * F / (4 * e_star_pair() * math.sqrt(R / 2))) ** (2 / 3)
+    height = math.sqrt((2 * R - delta) ** 2 - R ** 2)
+    assert st["x"][2, 0] == pytest.approx(0.0, abs=1e-9)
+    assert st["x"][2, 1] - 0.02 == pytest.approx(height, rel=1e-6)
+    assert np.abs(st["v"][2]).max() < 1e-7
+
+
+def test_a_bed_lines_a_wall_with_fixed_touching_grains(tmp_path):
+    gen = {"count": 10, "radius": R, "material": "soil", "region": [[-0.02, 0.0], [0.03, 0.01]], "lining": "floor",
+           "spacing": 1.0}
+    sc = floor_scene([{"x": 0.0, "y": 0.01}], generators=[gen])
+    b = builder.build(sc)
+    bed = np.flatnonzero(b.fixed)
+    assert len(bed) == 10 and not b.fixed[0]
+    x = b.x[bed]
+    assert np.allclose(x[:, 1], R) and np.allclose(np.diff(x[:, 0]), 2 * R) and x[0, 0] == pytest.approx(-0.02 + R)
+    # an inclined wall: centres R from it, along it
+    incl = td.Scene.from_dict({**sc.raw, "walls": [{"name": "floor", "point": [0.0, 0.0], "normal": [-0.5, 1.0]}],
+                               "generators": [dict(gen, region=[[0.0, 0.0], [0.04, 0.02]], count=5)]})
+    bi = builder.build(incl)
+    n = np.array([-0.5, 1.0]) / math.hypot(-0.5, 1.0)
+    xi = bi.x[bi.fixed]
+    assert np.allclose(xi @ n, R) and np.allclose(np.linalg.norm(np.diff(xi, axis=0), axis=1), 2 * R)
+    # too many for the region: one line naming the count
+    with pytest.raises(td.SceneError, match="count.*do not fit.*12 fit"):
+        builder.build(td.Scene.from_dict({**sc.raw, "generators": [dict(gen, count=13)]}))
+    with pytest.raises(td.SceneError, match="lining.*unknown wall"):
+        td.Scene.from_dict({**sc.raw, "generators": [dict(gen, lining="roof")]})
+    # in a run the bed never moves and is not part of the mass: the summary's figures are the free grain's
+    s = td.Simulation(sc).run(tmp_path / "o")
+    assert s["particles"] == 1 and s["fixed_particles"] == 10
+    assert s["final_height_m"] < 2 * R + 2 * R * 1.01 and s["final_height_m"] > 2 * R
+
+
+def test_check_and_the_lammps_deck_carry_the_basal_condition(tmp_path, capsys):
+    gen = {"count": 4, "radius": R, "material": "soil", "region": [[-0.02, 0.0], [0.0, 0.01]], "lining": "floor"}
+    sc = floor_scene([{"x": 0.01, "y": 0.01}], generators=[gen], rotation=True)
+    from taichidem.export import lammps_deck
+
+    info = lammps_deck(sc, tmp_path / "deck")
+    deck = info["deck"].read_text()
+    floor = [ln for ln in deck.splitlines() if ln.startswith("fix wall_floor_")][0]
+    left = [ln for ln in deck.splitlines() if ln.startswith("fix wall_left_")][0]
+    assert " 0.4 " in floor.split("tangential")[1] and " 0.05 " in left.split("tangential")[1]
+    assert "group fixed id 2:5" in deck and "fix integrate moving" in deck and "fix gravity moving" in deck
+    path = tmp_path / "basal.toml"
+    import tomli_w
+
+    path.write_text(tomli_w.dumps(sc.raw))
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "fixed 4" in out and "friction   particles 0.05; floor 0.4, left 0.05" in out
