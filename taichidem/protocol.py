@@ -71,6 +71,42 @@ def probe_forces(contacts, probe: int):
     return float(fn.max()), float(fn.min()), float(fn.sum())
 
 
+def at_rest(state, rest_speed: float) -> np.ndarray:
+    """Per particle: neither moving nor spinning, |v| < rest_speed and |omega| R < rest_speed
+    (a sphere rolling in place is not at rest)."""
+    return (np.linalg.norm(state["v"], axis=1) < rest_speed) & (np.abs(state["omega"]) * state["radius"] < rest_speed)
+
+
+def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Connected components of n nodes joined by edges (i, j): each node's label, the smallest
+    node of its component (hooking the larger root under the smaller, then pointer jumping:
+    O(E log N) in numpy)."""
+    lab = np.arange(n)
+    while True:
+        a, b = lab[i], lab[j]
+        differ = a != b
+        if not differ.any():
+            return lab
+        np.minimum.at(lab, np.maximum(a, b)[differ], np.minimum(a, b)[differ])
+        while True:
+            nxt = lab[lab]
+            if np.array_equal(nxt, lab):
+                break
+            lab = nxt
+
+
+def main_mass(sim, contacts=None) -> np.ndarray:
+    """Per particle: in the main mass, the largest set of free particles joined by contacts and
+    bonds (walls and fixed grains do not join them). A grain rolling away alone is not in it."""
+    c = sim.contacts() if contacts is None else contacts
+    free = ~sim.bodies.fixed
+    n = len(free)
+    e = (c["j"] >= 0) & free[c["i"]] & free[np.maximum(c["j"], 0)]
+    lab = components(n, c["i"][e], c["j"][e])
+    counts = np.bincount(lab[free], minlength=n)
+    return free & (lab == int(np.argmax(counts)))
+
+
 def box_sides(scene, left, right):
     """x of the initial box's side walls, the ones a phase removes (normal along +x: the left,
     along -x: the right); where there is none, the mass's own extent (left, right)."""
@@ -101,7 +137,8 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
     n = int(free.sum())
     s = {k: (a[free] if isinstance(a, np.ndarray) and len(a) == len(free) else a) for k, a in s.items()}
     speed = np.linalg.norm(s["v"], axis=1)
-    rest = speed < rest_speed
+    rest = at_rest(s, rest_speed)
+    main = main_mass(sim, c)[free]
     x, R = s["x"], s["radius"]
     on_free = free[c["i"]] & (c["j"] >= 0) & free[np.maximum(c["j"], 0)]
     pp = on_free & ~c["bonded"]
@@ -122,6 +159,9 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
         "max_normal_force_N": float(fn.max()) if len(fn) else 0.0,
         "kinetic_energy_J": sim.kinetic_energy(), "max_speed_m_s": float(speed.max()) if n else 0.0,
         "moving_particles": int((~rest).sum()), "slot_regrows": sim.regrows,
+        # the main mass (the largest contact-connected set) and the grains moving away from it alone
+        "main_mass_particles": int(main.sum()), "moving_outside_main_mass": int((~rest & ~main).sum()),
+        "main_mass_at_rest": bool(rest[main].all()),
         "particles_outside_domain": int(outside_domain(sim, x)),
     }
     if initial is not None:
@@ -133,6 +173,7 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
             "runout_m": float(beyond[rest].max()) if rest.any() else 0.0,
             "runout_front_m": float(beyond.max()),  # the farthest particle, moving or not
             "runout_p95_m": float(np.percentile(beyond, 95)),  # 95 % of the particles lie within
+            "runout_main_m": float(beyond[main].max()) if main.any() else 0.0,  # the main mass's extent
             "initial_height_m": initial["height_m"], "initial_time_s": initial["time_s"],
                     "initial_left_m": left, "initial_right_m": right, "probe_particle": initial["probe"]})
     return out
@@ -462,11 +503,8 @@ class _Run:
                     if not math.isfinite(self.history[-1][2]):
                         raise FloatingPointError(f"{scene.name}: the state is not finite at t = {sim.time:.6g} s "
                                                  f"(step {sim.steps}); lower dt or check the initial overlaps")
-                if ph.until == "rest" and done % every_rest == 0:
-                    just_recorded = self.history[-1][0] == sim.time  # its max speed is this state's
-                    vmax = self.history[-1][5] if just_recorded else np.linalg.norm(sim.state()["v"], axis=1).max()
-                    if vmax < ph.rest_speed:
-                        break
+                if ph.until == "rest" and done % every_rest == 0 and self.mass_at_rest(ph):
+                    break
                 self._maybe_checkpoint()
             if self.history[-1][0] != sim.time:
                 self.record(ph.name)  # every phase's last row is its end state
@@ -480,6 +518,15 @@ class _Run:
         if bar is not None:
             bar.close()
         return self.finish()
+
+    def mass_at_rest(self, ph) -> bool:
+        """Every (free) particle at rest, spin included (`at_rest`), or with rest_of = "main_mass"
+        every particle of the main mass (`main_mass`): grains rolling away alone do not count."""
+        st = self.sim.state()
+        rest = at_rest(st, ph.rest_speed) | self.sim.bodies.fixed
+        if rest.all():  # the common case, cheap
+            return True
+        return ph.rest_of == "main_mass" and bool(rest[main_mass(self.sim)].all())
 
     def _maybe_checkpoint(self):
         now = _time.perf_counter()

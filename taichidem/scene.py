@@ -304,7 +304,10 @@ class Phase:
     remove_walls: tuple[str, ...] = ()  # walls removed when the phase starts
     until: Literal["rest", "duration"] = "duration"
     duration: float = 1.0  # s: the length, or the cap for until = "rest"
-    rest_speed: float = 0.01  # m/s: at rest when no particle moves faster
+    rest_speed: float = 0.01  # m/s: at rest when no particle moves (or spins, omega R) faster
+    # whose rest ends an until = "rest" phase: every particle's, or the main mass's (the largest
+    # contact-connected set: a grain rolling away alone does not hold the mass's rest hostage)
+    rest_of: Literal["all", "main_mass"] = "all"
     dt: Union[float, Literal["auto"], None] = None  # s; None: the scene's dt
     initial_state: bool = False  # the state at this phase's end is "the initial state"
 

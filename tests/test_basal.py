@@ -118,3 +118,53 @@ def test_check_and_the_lammps_deck_carry_the_basal_condition(tmp_path, capsys):
     assert main(["check", str(path)]) == 0
     out = capsys.readouterr().out
     assert "fixed 4" in out and "friction   particles 0.05; floor 0.4, left 0.05" in out
+
+
+# ------------------------------------------------------------------ at rest, the main mass
+
+def test_components_match_a_union_find(np_rng):
+    from taichidem.protocol import components
+
+    for n, e in ((1, 0), (50, 30), (300, 280), (300, 900)):
+        i, j = np_rng.integers(0, n, e), np_rng.integers(0, n, e)
+        parent = list(range(n))
+
+        def root(a):
+            while parent[a] != a:
+                a = parent[a]
+            return a
+
+        for a, b in zip(i.tolist(), j.tolist()):
+            ra, rb = root(a), root(b)
+            parent[max(ra, rb)] = min(ra, rb)
+        want = np.array([min(k for k in range(n) if root(k) == root(m)) for m in range(n)])
+        assert np.array_equal(components(n, i, j), want)
+
+
+def test_a_spinning_particle_is_not_at_rest():
+    from taichidem.protocol import at_rest
+
+    st = {"v": np.zeros((3, 2)), "omega": np.array([0.0, 4.0, -6.0]), "radius": np.full(3, R)}
+    assert at_rest(st, 0.01).tolist() == [True, True, False]  # 4 rad/s x 2 mm = 8 mm/s; 12 mm/s
+
+
+def test_a_grain_rolling_away_alone_does_not_hold_the_mass_at_rest(tmp_path):
+    # a triangular cluster at rest on the floor (three bonded members: the main mass; loose spheres
+    # would roll apart, with no rolling resistance) and a sphere rolling away at 0.1 m/s on its own:
+    # with rest_of = "main_mass" the phase ends at once, the loner reported as moving outside the
+    # main mass, the main mass's runout its own
+    row = [{"x": -R, "y": R, "cluster": 0}, {"x": R, "y": R, "cluster": 0},
+           {"x": 0.0, "y": R + math.sqrt(3) * R, "cluster": 0}]
+    loner = {"x": 0.02, "y": R, "vx": 0.1, "omega": -0.1 / R}
+    sc = floor_scene(row + [loner], wall_friction=0.5, rotation=True, dt=2e-6)
+    raw = dict(sc.raw, phases=[{"name": "settle", "duration": 0.02},
+                               {"name": "run", "until": "rest", "duration": 0.5, "rest_of": "main_mass",
+                                "rest_speed": 0.01}])
+    s = td.Simulation(td.Scene.from_dict(raw)).run(tmp_path / "main")
+    assert s["simulated_time_s"] < 0.1  # ended long before the 0.52 s cap
+    assert s["main_mass_particles"] == 3 and s["moving_outside_main_mass"] == 1 and s["main_mass_at_rest"]
+    assert s["runout_main_m"] < s["runout_front_m"]
+    # every particle's rest (the default): the loner keeps the phase going to its cap
+    raw["phases"][1]["rest_of"] = "all"
+    s = td.Simulation(td.Scene.from_dict(raw)).run(tmp_path / "all")
+    assert s["simulated_time_s"] == pytest.approx(0.52, abs=1e-5) and s["moving_particles"] == 1
