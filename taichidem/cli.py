@@ -209,21 +209,33 @@ def _load_checkpoint(out: Path, arch: str):
 COMPARED = [("particles", "{:d}"), ("clusters", "{:d}"), ("initial_height_m", "{:.4f}"),
             ("final_height_m", "{:.4f}"), ("runout_m", "{:.4f}"), ("runout_p95_m", "{:.4f}"),
             ("runout_front_m", "{:.4f}"), ("coordination_number", "{:.3f}"),
-            ("contacts", "{:d}"), ("mean_normal_force_N", "{:.3e}"), ("max_normal_force_N", "{:.3e}"),
-            ("moving_particles", "{:d}"), ("simulated_time_s", "{:.3f}"), ("steps", "{:d}"),
+            ("contacts", "{:d}"), ("mean_normal_force_N", "{:.3e}"), ("moving_particles", "{:d}"),
+            ("max_normal_force_N", "{:.3e}"), ("runout_main_m", "{:.4f}"), ("main_mass_particles", "{:d}"),
+            ("moving_outside_main_mass", "{:d}"), ("simulated_time_s", "{:.3f}"), ("steps", "{:d}"),
             ("wall_time_s", "{:.1f}"), ("particle_steps_per_s", "{:.3e}")]
 
 
-def compare_runs(a: dict, b: dict, name_a: str, name_b: str) -> tuple[str, list]:
+def compare_runs(a: dict, b: dict, name_a: str, name_b: str, b_probe_tension_N: float | None = None
+                 ) -> tuple[str, list]:
     """A markdown table of two summaries and the paper's findings (B = clusters, A = spheres):
-    B ends higher, runs out shorter and has a lower coordination number."""
+    B stops part way (at rest: at most 1 % of its particles moving), at least twice as high and
+    at most half as far (95 %) as A, with a lower coordination number, fewer contacts carrying a
+    larger mean force, and bonds in tension on its probe particle (b_probe_tension_N: the most
+    negative normal force on it in its history, figs 4.6/4.7)."""
     lines = [f"| quantity | {name_a} | {name_b} |", "| --- | --- | --- |"]
     for key, fmt in COMPARED:
         if key in a and key in b:
             lines.append(f"| {key} | {fmt.format(a[key])} | {fmt.format(b[key])} |")
-    checks = [("final height higher for B", b["final_height_m"] > a["final_height_m"]),
-              ("runout (95 % of particles) shorter for B", b["runout_p95_m"] < a["runout_p95_m"]),
-              ("coordination number lower for B", b["coordination_number"] < a["coordination_number"])]
+    checks = [("B at rest by the end (at most 1 % of its particles moving)",
+               b["moving_particles"] <= 0.01 * b["particles"]),
+              ("final height at least twice A's for B", b["final_height_m"] >= 2 * a["final_height_m"]),
+              ("runout (95 % of particles) at most half A's for B", b["runout_p95_m"] <= 0.5 * a["runout_p95_m"]),
+              ("coordination number lower for B", b["coordination_number"] < a["coordination_number"]),
+              ("fewer contacts with a larger mean normal force for B",
+               b["contacts"] < a["contacts"] and b["mean_normal_force_N"] > a["mean_normal_force_N"])]
+    if b_probe_tension_N is not None:
+        checks.append((f"bonds in tension on B's probe particle (down to {b_probe_tension_N:.2e} N)",
+                       b_probe_tension_N < 0))
     lines.append("")
     lines += [f"- {'yes' if ok else 'NO'}: {what} (as the paper found)" for what, ok in checks]
     return "\n".join(lines) + "\n", checks
@@ -240,7 +252,7 @@ def cmd_compare(args) -> int:
         except (OSError, ValueError) as e:
             raise SceneError(str(path), "<file>", f"cannot be read ({e})", "run the scene first: taichidem run SCENE")
         s = runs[-1]
-        need = {k for k, _ in COMPARED[:8]}
+        need = {k for k, _ in COMPARED[:11]}  # those the findings use
         bad = [k for k, fmt in COMPARED if (k in need and not isinstance(s, dict)) or (
             isinstance(s, dict) and (k in s or k in need) and (
                 not isinstance(s.get(k), int if fmt == "{:d}" else (int, float)) or isinstance(s.get(k), bool)))]
@@ -248,7 +260,7 @@ def cmd_compare(args) -> int:
             raise SceneError(str(path), bad[0], "is missing or not a number of the right kind (the summary of an "
                              "unfinished, older or edited run?)", "run the scene again: taichidem run SCENE --overwrite")
     labels = [Path(args.run_a).name, Path(args.run_b).name]
-    text, _ = compare_runs(runs[0], runs[1], *labels)
+    text, _ = compare_runs(runs[0], runs[1], *labels, b_probe_tension_N=_probe_tension(Path(args.run_b)))
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -265,6 +277,22 @@ def cmd_compare(args) -> int:
                                       start_times=[r.get("initial_time_s", 0.0) for r in runs]):
         print(f"written {path}: {what}" if path else f"skipped {what}")
     return 0
+
+
+def _probe_tension(run: Path) -> float | None:
+    """The most negative normal force on a run's probe particle since its initial state, N (from
+    history.csv; None without one)."""
+    import csv
+
+    try:
+        with open(run / "history.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        t0 = json.loads((run / "summary.json").read_text()).get("initial_time_s", 0.0)
+        vals = [float(r["probe_min_normal_force_N"]) for r in rows if float(r["time_s"]) >= t0]
+        vals = [v for v in vals if v == v]  # NaN before the probe is chosen
+        return min(vals) if vals else None
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def cmd_export(args) -> int:

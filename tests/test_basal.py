@@ -168,3 +168,30 @@ def test_a_grain_rolling_away_alone_does_not_hold_the_mass_at_rest(tmp_path):
     raw["phases"][1]["rest_of"] = "all"
     s = td.Simulation(td.Scene.from_dict(raw)).run(tmp_path / "all")
     assert s["simulated_time_s"] == pytest.approx(0.52, abs=1e-5) and s["moving_particles"] == 1
+
+
+# ------------------------------------------------------------------ the paper's comparison
+
+def _summary(**kw):
+    base = {"particles": 2000, "clusters": 0, "initial_height_m": 0.2, "final_height_m": 0.03, "runout_m": 0.1,
+            "runout_p95_m": 1.4, "runout_front_m": 2.0, "coordination_number": 3.5, "contacts": 3500,
+            "mean_normal_force_N": 8e-4, "moving_particles": 1900}
+    return {**base, **kw}
+
+
+def test_the_comparison_checks_each_finding_of_the_paper():
+    from taichidem.cli import compare_runs
+
+    a = _summary()
+    b = _summary(clusters=545, final_height_m=0.07, runout_p95_m=0.3, coordination_number=1.5, contacts=1500,
+                 mean_normal_force_N=5e-3, moving_particles=10)
+    text, checks = compare_runs(a, b, "spheres", "clusters", b_probe_tension_N=-1e-3)
+    assert all(ok for _, ok in checks) and len(checks) == 6 and "NO" not in text
+    # each finding can fail on its own
+    for change, which in ((dict(moving_particles=21), 0), (dict(final_height_m=0.059), 1),
+                          (dict(runout_p95_m=0.71), 2), (dict(coordination_number=3.6), 3),
+                          (dict(mean_normal_force_N=7e-4), 4), (dict(contacts=3600), 4)):
+        _, checks = compare_runs(a, {**b, **change}, "spheres", "clusters", b_probe_tension_N=-1e-3)
+        assert [ok for _, ok in checks] == [k != which for k in range(6)], change
+    _, checks = compare_runs(a, b, "spheres", "clusters", b_probe_tension_N=0.0)
+    assert not checks[5][1]
