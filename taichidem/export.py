@@ -93,6 +93,10 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
         unmapped.append("integrator = \"euler\": LAMMPS integrates with velocity Verlet")
     if sim.precision == "f32":
         unmapped.append("precision = \"f32\": LAMMPS computes in double")
+    if any(ph.until == "rest" for ph in scene.phases):
+        main = any(ph.until == "rest" and ph.rest_of == "main_mass" for ph in scene.phases)
+        unmapped.append("until = \"rest\": fix halt watches every particle's speed, not spin"
+                        + (" nor the main mass alone (rest_of = \"main_mass\")" if main else ""))
 
     # ---- data file: one atom type per material used
     used = sorted(set(int(m) for m in b.material))
