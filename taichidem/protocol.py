@@ -132,10 +132,10 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
     """The summary.json numbers (SI units in the names). Fixed grains (a bed) are part of the
     boundary, not of the mass: heights, runouts, speeds and the coordination number are the free
     particles'; a contact with a fixed grain counts with the wall contacts."""
-    s, c = sim.state(), sim.contacts()
+    full, c = sim.state(), sim.contacts()
     free = ~sim.bodies.fixed
     n = int(free.sum())
-    s = {k: (a[free] if isinstance(a, np.ndarray) and len(a) == len(free) else a) for k, a in s.items()}
+    s = {k: (a[free] if isinstance(a, np.ndarray) and len(a) == len(free) else a) for k, a in full.items()}
     speed = np.linalg.norm(s["v"], axis=1)
     rest = at_rest(s, rest_speed)
     main = main_mass(sim, c)[free]
@@ -157,7 +157,7 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
         "coordination_number": float(2 * pp.sum() / n) if n else 0.0,
         "mean_normal_force_N": float(fn.mean()) if len(fn) else 0.0,
         "max_normal_force_N": float(fn.max()) if len(fn) else 0.0,
-        "kinetic_energy_J": sim.kinetic_energy(), "max_speed_m_s": float(speed.max()) if n else 0.0,
+        "kinetic_energy_J": sim.kinetic_energy(full), "max_speed_m_s": float(speed.max()) if n else 0.0,
         "moving_particles": int((~rest).sum()), "slot_regrows": sim.regrows,
         # the main mass (the largest contact-connected set) and the grains moving away from it alone
         "main_mass_particles": int(main.sum()), "moving_outside_main_mass": int((~rest & ~main).sum()),

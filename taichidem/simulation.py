@@ -172,7 +172,6 @@ class Simulation:
         self.time = 0.0  # s
         self.steps = 0
         self.regrows = 0
-        self._finite_blowup = False  # the last blow-up was an energy-bound one, not NaN/Inf (diagnosis)
         self.step_wall_s = 0.0  # wall time spent in step()
         fx, c = scene.effects, scene.contact
         n = b.n
@@ -287,6 +286,7 @@ class Simulation:
     def _locate_blowup(self, k: int, dt: float):
         """From the chunk's snapshot, one step at a time to the first that goes non-finite, too
         fast or too deep; leave the state just before it and raise InstabilityError with a diagnosis."""
+        finite = False
         for s in range(k):
             self.fields.backup()
             self._launch(1, dt)
@@ -295,7 +295,7 @@ class Simulation:
             if min(bad, deep) < self.config.n:
                 if bad < self.config.n:  # non-finite, or finite but over the energy bound?
                     after = self.state()
-                    self._finite_blowup = bool(np.isfinite(after["v"][bad]).all() and np.isfinite(after["omega"][bad]))
+                    finite = bool(np.isfinite(after["v"][bad]).all() and np.isfinite(after["omega"][bad]))
                 self.fields.restore()
                 self.fields.write(self._clear_flags())
                 break
@@ -303,9 +303,10 @@ class Simulation:
             self.time += dt
         else:  # not reproduced step by step (cannot happen: the steps are the same arithmetic)
             bad, deep = 0, self.config.n
-        raise self._instability(bad, dt, deep)
+        raise self._instability(bad, dt, deep, finite)
 
-    def _instability(self, i: int, dt: float, deep: int | None = None) -> InstabilityError:
+    def _instability(self, i: int, dt: float, deep: int | None = None, finite: bool = False) -> InstabilityError:
+        """finite: particle i's state stayed finite (it crossed the energy bound, not NaN/Inf)."""
         n = self.config.n
         deep = n if deep is None else deep
         st, c = self.state(), self.contacts()
@@ -349,9 +350,7 @@ class Simulation:
             cause = (f"dt = {dt:.3g} s ({dt / crit:.2g} x the critical estimate) is too large for the stiffest "
                      f"contact or bond here: lower dt")
         x, v = st["x"][i], float(np.linalg.norm(st["v"][i]))
-        what = ("a particle gained more kinetic energy than the whole scene holds" if self._finite_blowup
-                else "the state went non-finite")
-        self._finite_blowup = False
+        what = "a particle gained more kinetic energy than the whole scene holds" if finite else "the state went non-finite"
         msg = (f"{self.scene.name}: {what} at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
                f"first at particle {i} (at ({x[0]:.4g}, {x[1]:.4g}) m, {v:.3g} m/s the step before); "
                f"likely cause: {cause}")

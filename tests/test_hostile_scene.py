@@ -15,29 +15,7 @@ from taichidem.cli import main
 from conftest import SOIL
 
 R = 0.002
-GOOD = """
-name = "tiny"
-[simulation]
-dt = 1e-5
-duration = 0.002
-[domain]
-min = [-0.05, -0.01]
-max = [0.05, 0.1]
-[[materials]]
-name = "soil"
-density = 1909.9
-young_modulus = 4.0e6
-poisson_ratio = 0.28
-[[walls]]
-name = "floor"
-point = [0.0, 0.0]
-normal = [0.0, 1.0]
-[[particles]]
-x = 0.0
-y = 0.01
-radius = 0.002
-material = "soil"
-"""
+from test_scene_cli import GOOD  # the one-particle scene the CLI tests use
 PHASES = """
 [[phases]]
 name = "one"
