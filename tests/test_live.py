@@ -105,7 +105,7 @@ def test_there_are_scene_scripts():
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
 def test_each_scene_script_runs_with_its_defaults(script, tmp_path, vulkan):
-    # as the README runs it (its default geometry: small_collapse's 150 clusters, which its pour
+    # as docs/rendering.md runs it (its default geometry: small_collapse's 150 clusters, which its pour
     # region once could not hold), but each phase cut to 5 ms
     p = subprocess.run([sys.executable, str(script), "--no-show", "--duration", "0.005", "--out", str(tmp_path)],
                        env=no_display_env(), capture_output=True, text=True, timeout=600)

@@ -1,4 +1,4 @@
-"""Hard cases stay stable, each against a stated bound that could fail (README "Stability")."""
+"""Hard cases stay stable, each against a stated bound that could fail (docs/guards.md)."""
 import math
 
 import numpy as np
@@ -28,7 +28,7 @@ def pile(dt="auto", normal="paper", count=60, precision="f64", **extra):
 
 
 def margin(case, what, value, bound):
-    """Print a measured margin (pytest -s shows them: the README's stability table)."""
+    """Print a measured margin (pytest -s shows them: the hard-case table of docs/guards.md)."""
     print(f"\nmargin | {case} | {what} | {value:.3g} | bound {bound:.3g}")
 
 
