@@ -211,7 +211,8 @@ COMPARED = [("particles", "{:d}"), ("clusters", "{:d}"), ("initial_height_m", "{
             ("runout_front_m", "{:.4f}"), ("coordination_number", "{:.3f}"),
             ("contacts", "{:d}"), ("mean_normal_force_N", "{:.3e}"), ("moving_particles", "{:d}"),
             ("max_normal_force_N", "{:.3e}"), ("runout_main_m", "{:.4f}"), ("main_mass_particles", "{:d}"),
-            ("moving_outside_main_mass", "{:d}"), ("simulated_time_s", "{:.3f}"), ("steps", "{:d}"),
+            ("moving_outside_main_mass", "{:d}"), ("base_particles", "{:d}"),
+            ("base_particles_in_tension", "{:d}"), ("simulated_time_s", "{:.3f}"), ("steps", "{:d}"),
             ("wall_time_s", "{:.1f}"), ("particle_steps_per_s", "{:.3e}")]
 
 
@@ -220,8 +221,10 @@ def compare_runs(a: dict, b: dict, name_a: str, name_b: str, b_probe_tension_N: 
     """A markdown table of two summaries and the paper's findings (B = clusters, A = spheres):
     B stops part way (at rest: at most 1 % of its particles moving), at least twice as high and
     at most half as far (95 %) as A, with a lower coordination number, fewer contacts carrying a
-    larger mean force, and bonds in tension on its probe particle (b_probe_tension_N: the most
-    negative normal force on it in its history, figs 4.6/4.7)."""
+    larger mean force, and bonds in tension at its base (figs 4.6/4.7: the paper follows one
+    particle at the bottom of the mass and finds tension; here more than half of the base's
+    particles must show it at some time, so that one picked at random would more likely than not;
+    b_probe_tension_N, the most negative force on the bottom-centre probe, is reported beside)."""
     lines = [f"| quantity | {name_a} | {name_b} |", "| --- | --- | --- |"]
     for key, fmt in COMPARED:
         if key in a and key in b:
@@ -233,9 +236,13 @@ def compare_runs(a: dict, b: dict, name_a: str, name_b: str, b_probe_tension_N: 
               ("coordination number lower for B", b["coordination_number"] < a["coordination_number"]),
               ("fewer contacts with a larger mean normal force for B",
                b["contacts"] < a["contacts"] and b["mean_normal_force_N"] > a["mean_normal_force_N"])]
-    if b_probe_tension_N is not None:
-        checks.append((f"bonds in tension on B's probe particle (down to {b_probe_tension_N:.2e} N)",
-                       b_probe_tension_N < 0))
+    if "base_particles" in b:
+        n, k = b["base_particles"], b.get("base_particles_in_tension", 0)
+        probe = "" if b_probe_tension_N is None else (
+            f"; the bottom-centre probe's too, down to {b_probe_tension_N:.2e} N" if b_probe_tension_N < 0 else
+            f"; not the bottom-centre probe's (least {b_probe_tension_N:.2e} N)")
+        checks.append((f"bonds in tension at B's base: {k} of its {n} bottom particles at some time{probe}",
+                       k > 0.5 * n))
     lines.append("")
     lines += [f"- {'yes' if ok else 'NO'}: {what} (as the paper found)" for what, ok in checks]
     return "\n".join(lines) + "\n", checks

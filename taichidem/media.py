@@ -319,7 +319,8 @@ def read_history(path) -> dict:
 def probe_chart(histories, labels, out_path, start_times=None):
     """The paper's figs 4.6/4.7: the normal contact forces on the probe particle (bottom centre of
     the initial mass) against time, one panel per run, on a shared force axis. The largest and the
-    smallest of its contact and bond forces at each history row; below zero is tension."""
+    smallest of its contact and bond forces at each history row, and the smallest on any particle
+    of the base (the bottom layer the probe is one of); below zero is tension."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -332,6 +333,9 @@ def probe_chart(histories, labels, out_path, start_times=None):
         t = h["time_s"][keep] - t0
         ax.plot(t, h["probe_max_normal_force_N"][keep], lw=0.8, color="#c01a1a", label="largest")
         ax.plot(t, h["probe_min_normal_force_N"][keep], lw=0.8, color="#1a4dd8", label="smallest (< 0: tension)")
+        if "base_min_normal_force_N" in h and np.isfinite(h["base_min_normal_force_N"][keep]).any():
+            ax.plot(t, h["base_min_normal_force_N"][keep], lw=0.6, color="#7a7a7a", alpha=0.8, zorder=1,
+                    label="smallest on any base particle")
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_title(label, fontsize=10)
         ax.set_ylabel("normal force (N)")

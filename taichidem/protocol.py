@@ -3,8 +3,9 @@
 Phases run in order: each may remove walls when it starts, then runs for its duration or until
 no particle moves faster than rest_speed. "The initial state" (the paper's fig 4.2) is the end of
 the phase marked initial_state, or else the end of the phase before the first that removes
-walls, or else the start of the run. There the probe particle (bottom centre of the mass) is
-chosen and the mass's extent recorded, for runout.
+walls, or else the start of the run. There the mass's extent is recorded, for runout, and its
+base (the bottom layer of grains) and the probe particle (the base's centre) are chosen: the
+paper's figs 4.6/4.7 follow the forces on one particle at the bottom of the mass.
 """
 from __future__ import annotations
 
@@ -36,7 +37,8 @@ FRAME_NAME = re.compile(r"\.?(collapse|skeleton)_\d{5}\.png(\.tmp)?")
 STOP_SIGNALS = tuple(getattr(signal, nm) for nm in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, nm))
 
 HISTORY_COLUMNS = ["time_s", "phase", "kinetic_energy_J", "contacts", "bonds_in_tension", "max_speed_m_s",
-                   "probe_max_normal_force_N", "probe_min_normal_force_N", "probe_sum_normal_force_N"]
+                   "probe_max_normal_force_N", "probe_min_normal_force_N", "probe_sum_normal_force_N",
+                   "base_min_normal_force_N", "base_in_tension"]
 
 
 def initial_phase_index(scene) -> int:
@@ -50,16 +52,24 @@ def initial_phase_index(scene) -> int:
     return -1
 
 
+def base_layer(state, free=None) -> np.ndarray:
+    """The bottom layer of the mass: the free particles (not a fixed bed's) whose bottom lies
+    within one radius of the lowest one's, by index (a grain resting on two others lies about
+    0.73 radii higher still, sqrt(3) R above its neighbours' bottom)."""
+    R = state["radius"]
+    ids = np.arange(len(R)) if free is None else np.flatnonzero(free)
+    bottom = state["x"][ids, 1] - R[ids]
+    return ids[bottom <= bottom.min() + R[ids].max()]
+
+
 def choose_probe(state, free=None) -> int:
-    """The particle at the bottom centre of the mass: among the free particles (not a fixed bed's)
-    within one diameter of the lowest, the one nearest the mass's mid-x (paper figs 4.6/4.7)."""
+    """The particle at the bottom centre of the mass: of the base layer (`base_layer`), the one
+    nearest the mass's mid-x (paper figs 4.6/4.7)."""
     x, R = state["x"], state["radius"]
     ids = np.arange(len(R)) if free is None else np.flatnonzero(free)
-    x, R = x[ids], R[ids]
-    bottom = x[:, 1] - R
-    low = np.flatnonzero(bottom <= bottom.min() + 2 * R.max())
-    mid = 0.5 * ((x[:, 0] - R).min() + (x[:, 0] + R).max())
-    return int(ids[low[np.argmin(np.abs(x[low, 0] - mid))]])
+    mid = 0.5 * ((x[ids, 0] - R[ids]).min() + (x[ids, 0] + R[ids]).max())
+    low = base_layer(state, free)
+    return int(low[np.argmin(np.abs(x[low, 0] - mid))])
 
 
 def probe_forces(contacts, probe: int):
@@ -69,6 +79,16 @@ def probe_forces(contacts, probe: int):
     if len(fn) == 0:
         return 0.0, 0.0, 0.0
     return float(fn.max()), float(fn.min()), float(fn.sum())
+
+
+def least_normal_force(contacts, n: int) -> np.ndarray:
+    """Per particle, the smallest normal force of its contacts and bonds, N (negative: a bond in
+    tension; +inf: none)."""
+    least = np.full(n, np.inf)
+    j = contacts["j"]
+    np.minimum.at(least, contacts["i"], contacts["normal_force"])
+    np.minimum.at(least, j[j >= 0], contacts["normal_force"][j >= 0])
+    return least
 
 
 def at_rest(state, rest_speed: float) -> np.ndarray:
@@ -274,6 +294,12 @@ def check_progress(scene, state, source: str, n: int, dt: float):
         raise bad("an initial state without its extent or probe")
     if initial is not None and not (isinstance(initial["probe"], int) and 0 <= initial["probe"] < n):
         raise bad(f"a probe particle {initial['probe']!r} outside 0..{n - 1}")
+    base = [] if initial is None else initial.get("base", [])
+    seen = state.get("base_tension_seen", [])
+    for what, ids in (("base", base), ("base-in-tension", seen)):
+        if not isinstance(ids, list) or any(not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < n
+                                            for k in ids):
+            raise bad(f"{what} particles that are not indices in 0..{n - 1}")
 
 
 def outside_domain(sim, x):
@@ -386,6 +412,8 @@ class _Run:
         self.t_start = st.get("t_start", 0.0)
         self.initial = st.get("initial")
         self.probe = None if self.initial is None else self.initial["probe"]
+        self.base = None if self.initial is None else np.array(self.initial.get("base", []), dtype=np.int64)
+        self.base_tension_seen = set(st.get("base_tension_seen", []))  # base particles whose bonds went into tension
         self.history = [list(r) for r in st.get("history", [])]
         self.render_state = st.get("render")
         self.resumed = state is not None
@@ -400,7 +428,7 @@ class _Run:
     def snapshot(self) -> dict:
         rec = self.rec
         return {"phase": self.phase, "done": self.done, "t_start": self.t_start, "initial": self.initial,
-                "history": self.history, "run_id": self.run_id,
+                "history": self.history, "run_id": self.run_id, "base_tension_seen": sorted(self.base_tension_seen),
                 "render": None if rec is None else {"active": rec.active, "frames": rec.frames,
                                                     "next_time": rec.next_time}}
 
@@ -415,7 +443,9 @@ class _Run:
         left, right, height = mass_extent(st, free)
         left, right = box_sides(scene, left, right)
         self.probe = choose_probe(st, free)
+        self.base = base_layer(st, free)
         self.initial = {"left_m": left, "right_m": right, "height_m": height, "probe": self.probe,
+                        "base": [int(k) for k in self.base],
                         "time_s": sim.time}
         if out is not None:
             sim.save(out / "initial.npz", extra={"initial": self.initial})
@@ -430,12 +460,18 @@ class _Run:
         sim = self.sim
         c = sim.contacts()
         s = sim.state()
-        pmax = pmin = psum = float("nan")
+        pmax = pmin = psum = base_min = float("nan")
+        base_tension = 0
         if self.probe is not None:
             pmax, pmin, psum = probe_forces(c, self.probe)
+            least = least_normal_force(c, len(s["radius"]))[self.base]
+            base_min = float(least.min()) if len(least) and np.isfinite(least.min()) else float("nan")
+            pulled = self.base[least < -self.tension_floor]
+            base_tension = len(pulled)
+            self.base_tension_seen.update(int(k) for k in pulled)
         self.history.append([sim.time, phase_name, sim.kinetic_energy(s), int((~c["bonded"]).sum()),
                              int((c["bonded"] & (c["normal_force"] < -self.tension_floor)).sum()),
-                             float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum])
+                             float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum, base_min, base_tension])
 
     def _resume_render(self):
         rec, st, out = self.rec, self.render_state, self.out
@@ -454,8 +490,11 @@ class _Run:
         if self.progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", mininterval=1.0, bar_format=
-                       "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+            # a phase that ends at rest has no known length (its duration is a cap): no percentage or ETA
+            fmt = ("{desc} {n:.3f} s simulated (phases end at rest; at most {total:.3f} s) [{elapsed}]"
+                   if any(p.until == "rest" for p in phases) else
+                   "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+            bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", mininterval=1.0, bar_format=fmt)
 
         def advance(k, into):  # the bar at phase k's start + `into` s (clamped: float sums overshoot)
             if bar is not None:
@@ -547,6 +586,9 @@ class _Run:
     def finish(self) -> dict:
         sim, scene, out, rec = self.sim, self.scene, self.out, self.rec
         summary = summarize(sim, self.initial, self.phases[-1].rest_speed)
+        if self.base is not None:  # the paper's figs 4.6/4.7 over the whole base, not one particle
+            summary["base_particles"] = len(self.base)
+            summary["base_particles_in_tension"] = len(self.base_tension_seen)
         if rec is not None:
             rec.still("final.png")
             rec.skeleton_still()

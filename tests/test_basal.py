@@ -184,14 +184,48 @@ def test_the_comparison_checks_each_finding_of_the_paper():
 
     a = _summary()
     b = _summary(clusters=545, final_height_m=0.07, runout_p95_m=0.3, coordination_number=1.5, contacts=1500,
-                 mean_normal_force_N=5e-3, moving_particles=10)
-    text, checks = compare_runs(a, b, "spheres", "clusters", b_probe_tension_N=-1e-3)
+                 mean_normal_force_N=5e-3, moving_particles=10, base_particles=60, base_particles_in_tension=31)
+    text, checks = compare_runs(a, b, "spheres", "clusters", b_probe_tension_N=2e-3)
     assert all(ok for _, ok in checks) and len(checks) == 6 and "NO" not in text
+    assert "31 of its 60 bottom particles" in text and "not the bottom-centre probe's (least 2.00e-03 N)" in text
     # each finding can fail on its own
     for change, which in ((dict(moving_particles=21), 0), (dict(final_height_m=0.059), 1),
                           (dict(runout_p95_m=0.71), 2), (dict(coordination_number=3.6), 3),
-                          (dict(mean_normal_force_N=7e-4), 4), (dict(contacts=3600), 4)):
-        _, checks = compare_runs(a, {**b, **change}, "spheres", "clusters", b_probe_tension_N=-1e-3)
+                          (dict(mean_normal_force_N=7e-4), 4), (dict(contacts=3600), 4),
+                          (dict(base_particles_in_tension=30), 5)):
+        _, checks = compare_runs(a, {**b, **change}, "spheres", "clusters")
         assert [ok for _, ok in checks] == [k != which for k in range(6)], change
-    _, checks = compare_runs(a, b, "spheres", "clusters", b_probe_tension_N=0.0)
-    assert not checks[5][1]
+
+
+@pytest.mark.parametrize("bonded", [True, False])
+def test_the_base_observer_finds_the_tension_a_loaded_cluster_carries(bonded):
+    # a triangle cluster standing on a frictionless floor: the top member's weight spreads the two
+    # bottom members, which only their bond holds together. At rest, statics (whatever the bond's
+    # normal/shear stiffness split, which makes the frame indeterminate), with a the side bond's
+    # angle (about 60 degrees): on the top member 2 (f_n sin a + f_s cos a) = m g, and on a bottom
+    # member the bottom bond's tension balances the side bond's horizontal push,
+    # -f_bottom = f_n cos a - |f_s| sin a > 0. Unbonded, the same three spheres have no bond to
+    # pull: the base reports none in tension.
+    from taichidem.protocol import run_protocol
+
+    cl = 0 if bonded else -1
+    parts = [{"x": -R, "y": R, "cluster": cl}, {"x": R, "y": R, "cluster": cl},
+             {"x": 0.0, "y": R + math.sqrt(3) * R, "cluster": cl}]
+    sc = floor_scene(parts, wall_friction=0.0, contact_friction=0.0, rotation=True, dt=2e-6)
+    sim = td.Simulation(td.Scene.from_dict({**sc.raw, "phases": [{"name": "settle", "duration": 0.3}]}))
+    s = run_protocol(sim)
+    assert s["base_particles"] == 2
+    if not bonded:
+        assert s["base_particles_in_tension"] == 0
+        return
+    c = sim.contacts()
+    mg = mass() * G
+    side = c["bonded"] & (c["j"] == 2)
+    bottom = c["bonded"] & (c["j"] == 1)
+    fn, fs = c["normal_force"][side], np.abs(c["shear_force"][side])
+    x = sim.state()["x"]  # the side bond's angle, about 60 degrees (the overlaps shift it)
+    sin_a, cos_a = (x[2] - x[0])[::-1] / np.linalg.norm(x[2] - x[0])
+    assert 2 * (fn[0] * sin_a + fs[0] * cos_a) == pytest.approx(mg, rel=1e-4)  # at rest to ~1e-5 by 0.3 s
+    assert -c["normal_force"][bottom][0] == pytest.approx(fn[0] * cos_a - fs[0] * sin_a, rel=1e-4)
+    assert c["normal_force"][bottom][0] < -1e-3 * mg
+    assert s["base_particles_in_tension"] == 2
