@@ -1,14 +1,17 @@
 """Whole-step behaviour: free fall, rest on the floor, the grid against all pairs, momentum,
 a small pour, effects compiled away, checkpoints and determinism."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import taichidem as td
+from taichidem.scene import load_scene
 
 from conftest import R, SOIL, mass, scene
 
+SCENES = Path(__file__).parent / "scenes"
 FLOOR = {"name": "floor", "point": [0.0, 0.0], "normal": [0.0, 1.0]}
 
 
@@ -128,20 +131,12 @@ def test_collision_conserves_momentum(precision, friction):
 
 
 def pour_scene(precision="f32", kind="spheres", count=60, **extra):
-    return td.Scene.from_dict({
-        "name": "pour",
-        "simulation": {"dt": "auto", "precision": precision, "seed": 3},
-        "domain": {"min": [-0.05, -0.01], "max": [0.09, 0.2]},
-        "contact": {"normal": "paper", "damping": "critical", "friction": 0.3},
-        "materials": [SOIL],
-        "walls": [FLOOR, {"name": "left", "point": [0, 0], "normal": [1, 0]},
-                  {"name": "right", "point": [0.04, 0], "normal": [-1, 0]}],
-        "generators": [{"kind": kind, "count": count, "radius": R, "material": "soil",
-                        "region": [[0, 0], [0.04, 0.19]], "spacing": 1.1}],
-        "phases": [{"name": "fill", "until": "rest", "duration": 1.5, "rest_speed": 0.01},
-                   {"name": "collapse", "remove_walls": ["left", "right"], "until": "rest", "duration": 0.3,
-                    "rest_speed": 0.01}],
-        **extra})
+    """tests/scenes/pour_collapse.toml with this precision, kind and count; `extra` replaces whole
+    sections."""
+    d = load_scene(SCENES / "pour_collapse.toml").raw
+    d["simulation"]["precision"] = precision
+    d["generators"][0].update(kind=kind, count=count)
+    return td.Scene.from_dict({**d, **extra})
 
 
 @pytest.mark.parametrize("kind", ["spheres", "clusters"])

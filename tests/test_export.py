@@ -4,6 +4,7 @@ import math
 import os
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +13,9 @@ import taichidem as td
 from taichidem import builder
 from taichidem.cli import main
 from taichidem.export import lammps_deck, read_dump, tsuji_alpha, tsuji_cor
+from taichidem.scene import load_scene
 
-SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}
+SCENES = Path(__file__).parent / "scenes"
 
 
 def test_tsuji_cor_inverts_lammps_alpha():
@@ -49,16 +51,11 @@ def test_export_cli(tmp_path, capsys):
 
 
 def _column(count, vy=0.0):
-    """`count` spheres stacked on the floor (the lowest just touching), Hertz + restitution."""
-    R = 0.002
-    return td.Scene.from_dict({
-        "name": "column", "simulation": {"dt": 2e-6, "precision": "f64", "integrator": "verlet"},
-        "domain": {"min": [-0.02, -0.01], "max": [0.02, 0.1]},
-        "contact": {"normal": "hertz", "damping": "restitution", "restitution": 0.5, "friction": 0.3,
-                    "damping_mass": "reduced"},
-        "materials": [SOIL], "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]}],
-        "particles": [{"x": 0.0, "y": R + 2.0001 * R * k, "vy": vy, "radius": R, "material": "soil"}
-                      for k in range(count)]})
+    """`count` spheres stacked on the floor (the lowest just touching), Hertz + restitution: the
+    first `count` of tests/scenes/lammps_column.toml's three, at vertical speed vy."""
+    d = load_scene(SCENES / "lammps_column.toml").raw
+    d["particles"] = [dict(p, vy=vy) for p in d["particles"][:count]]
+    return td.Scene.from_dict(d)
 
 
 def _both(scene, steps, tmp_path):

@@ -11,6 +11,7 @@ settled pile. Sign conventions (laws.py): n from i to j, t = (-n_y, n_x), the fo
 slip is du_s = (v_x + R omega) dt.
 """
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,10 +20,12 @@ from hypothesis import given, settings, strategies as st
 
 import taichidem as td
 from taichidem import builder, laws
+from taichidem.scene import load_scene
 from taichidem.simulation import init_taichi
 
 from conftest import R, SOIL, e_star_pair, mass, mindlin, scene
 
+SCENES = Path(__file__).parent / "scenes"
 G = 9.81
 FLOOR = {"name": "floor", "point": [0.0, 0.0], "normal": [0.0, 1.0]}
 I_SPHERE = 0.4 * mass() * R**2
@@ -214,16 +217,11 @@ def test_slider_never_creates_energy_on_a_million_reversals():
 
 
 def pour_scene(count=36, speed=0.3, mu=0.05):
-    W = 6 * 2 * R * 1.02 + 1e-6
-    return td.Scene.from_dict({
-        "name": "pour", "simulation": {"dt": "auto", "precision": "f64", "seed": 5},
-        "domain": {"min": [-0.005, -0.005], "max": [W + 0.005, 0.04]},
-        "contact": {"normal": "paper", "damping": "critical", "friction": mu},
-        "materials": [SOIL],
-        "walls": [FLOOR, {"name": "left", "point": [0, 0], "normal": [1, 0]},
-                  {"name": "right", "point": [W, 0], "normal": [-1, 0]}],
-        "generators": [{"kind": "spheres", "count": count, "radius": R, "material": "soil",
-                        "region": [[0, 0], [W, 0.035]], "spacing": 1.02, "speed": speed}]})
+    """tests/scenes/friction_pour.toml with this count, speed and mu."""
+    d = load_scene(SCENES / "friction_pour.toml").raw
+    d["contact"]["friction"] = mu
+    d["generators"][0].update(count=count, speed=speed)
+    return td.Scene.from_dict(d)
 
 
 def test_no_contact_of_a_pour_creates_energy_in_any_step():
@@ -432,17 +430,11 @@ K_LINEAR = 1000.0  # N/m
 
 
 def gas_scene(mu):
-    W = 0.03
-    return td.Scene.from_dict({
-        "name": "gas", "simulation": {"dt": 1e-6, "precision": "f64", "seed": 2, "gravity": [0.0, 0.0]},
-        "domain": {"min": [-0.005, -0.005], "max": [W + 0.005, W + 0.005]},
-        "contact": {"normal": "linear", "stiffness": K_LINEAR, "damping": "none", "friction": mu},
-        "materials": [SOIL],
-        "walls": [FLOOR, {"name": "top", "point": [0, W], "normal": [0, -1]},
-                  {"name": "left", "point": [0, 0], "normal": [1, 0]},
-                  {"name": "right", "point": [W, 0], "normal": [-1, 0]}],
-        "generators": [{"kind": "spheres", "count": 30, "radius": R, "material": "soil",
-                        "region": [[0, 0], [W, W]], "spacing": 1.2, "speed": 0.3}]})
+    """tests/scenes/frictional_gas.toml with this mu (and its linear contacts' K_LINEAR, which
+    leapfrog_energy counts with)."""
+    d = load_scene(SCENES / "frictional_gas.toml").raw
+    d["contact"].update(stiffness=K_LINEAR, friction=mu)
+    return td.Scene.from_dict(d)
 
 
 def leapfrog_energy(sim):
@@ -685,17 +677,12 @@ PILE_FLOOR_J = 1e-15  # J: all 54 particles at 1 um/s; rounding leaves about 1e-
 
 def pile_scene(precision, normal, integrator):
     """6 x 9 spheres of the paper's material (R = 2 mm, E = 4 MPa, nu = 0.28, 0.064 g), mu = 0.05,
-    critical damping, poured into a walled box 6 diameters wide (+5 %); dt = "auto"."""
-    W = 6 * 2 * R * 1.05 + 1e-6
-    return td.Scene.from_dict({
-        "name": "pile", "simulation": {"dt": "auto", "precision": precision, "integrator": integrator, "seed": 1},
-        "domain": {"min": [-0.005, -0.005], "max": [W + 0.005, 0.06]},
-        "contact": {"normal": normal, "damping": "critical", "friction": 0.05, "stiffness": 1000.0},
-        "materials": [SOIL],
-        "walls": [FLOOR, {"name": "left", "point": [0, 0], "normal": [1, 0]},
-                  {"name": "right", "point": [W, 0], "normal": [-1, 0]}],
-        "generators": [{"kind": "spheres", "count": 54, "radius": R, "material": "soil",
-                        "region": [[0, 0], [W, 0.06]], "spacing": 1.05}]})
+    critical damping, poured into a walled box 6 diameters wide (+5 %); dt = "auto":
+    tests/scenes/settled_pile.toml with this precision, normal law and integrator."""
+    d = load_scene(SCENES / "settled_pile.toml").raw
+    d["simulation"].update(precision=precision, integrator=integrator)
+    d["contact"]["normal"] = normal
+    return td.Scene.from_dict(d)
 
 
 PILES = [(p, n, i) for p in ("f64", "f32") for n in ("paper", "hertz", "linear") for i in ("euler", "verlet")]

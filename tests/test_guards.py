@@ -20,51 +20,7 @@ from conftest import SOIL
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SCENE = """
-name = "guarded"
-[simulation]
-dt = "auto"
-seed = 4
-[domain]
-min = [-0.2, -0.01]
-max = [0.22, 0.2]
-[contact]
-friction = 0.3
-[[materials]]
-name = "soil"
-density = 1909.9
-young_modulus = 4.0e6
-poisson_ratio = 0.28
-[[walls]]
-name = "floor"
-point = [0.0, 0.0]
-normal = [0.0, 1.0]
-[[walls]]
-name = "left"
-point = [0.0, 0.0]
-normal = [1.0, 0.0]
-[[walls]]
-name = "right"
-point = [0.02, 0.0]
-normal = [-1.0, 0.0]
-[[generators]]
-kind = "clusters"
-count = 12
-radius = 0.002
-material = "soil"
-region = [[0.0, 0.0], [0.02, 0.19]]
-[[phases]]
-name = "fill"
-until = "rest"
-duration = 0.3
-initial_state = true
-[[phases]]
-name = "collapse"
-remove_walls = ["left", "right"]
-duration = 0.3
-[output]
-history_interval = 5e-3
-"""
+SCENE = (ROOT / "tests" / "scenes" / "guarded.toml").read_text()  # the guarded run, as a user writes it
 
 
 def _fields(path):

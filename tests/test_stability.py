@@ -1,27 +1,28 @@
 """Hard cases stay stable, each against a stated bound that could fail (docs/guards.md)."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import taichidem as td
 from taichidem import builder
+from taichidem.scene import load_scene
 from taichidem.simulation import InstabilityError
 from conftest import R, SOIL, e_star_pair
 
+SCENES = Path(__file__).parent / "scenes"
+
 G = 9.81
-BOX = [{"name": "floor", "point": [0, 0], "normal": [0, 1]}, {"name": "left", "point": [0, 0], "normal": [1, 0]},
-       {"name": "right", "point": [0.02, 0], "normal": [-1, 0]}]
 
 
 def pile(dt="auto", normal="paper", count=60, precision="f64", **extra):
-    """count paper spheres poured into a 2 cm box from a lattice (10 particles wide)."""
-    d = {"simulation": {"dt": dt, "precision": precision},
-         "domain": {"min": [-0.05, -0.01], "max": [0.07, 0.2]},
-         "contact": {"normal": normal, "friction": 0.05},
-         "materials": [SOIL], "walls": BOX,
-         "generators": [{"count": count, "radius": R, "material": "soil", "region": [[0, 0], [0.02, 0.19]],
-                         "spacing": 1.1}]}
+    """count paper spheres poured into a 2 cm box from a lattice (10 particles wide):
+    tests/scenes/stability_pile.toml."""
+    d = load_scene(SCENES / "stability_pile.toml").raw
+    d["simulation"].update(dt=dt, precision=precision)
+    d["contact"]["normal"] = normal
+    d["generators"][0]["count"] = count
     for k, v in extra.items():
         d.setdefault(k, {}).update(v)
     return td.Scene.from_dict(d)
@@ -147,16 +148,8 @@ def test_heavy_initial_overlap_under_the_incremental_law_stays_quiet():
 def test_boulder_1000_times_heavier_does_not_tunnel_through_the_bed():
     # dropped from rest 5 mm above a 4-layer bed of paper spheres: 1000 x the mass on a few contacts
     # squeezes them (E = 4 MPa is soft) but must never push one through
-    big = 10 * R  # 10 x the radius: 1000 x the mass
-    width = 0.08
-    sc = td.Scene.from_dict({
-        "simulation": {"dt": "auto", "precision": "f64"},
-        "domain": {"min": [-0.01, -0.01], "max": [width + 0.01, 0.2]},
-        "contact": {"normal": "paper", "friction": 0.3}, "materials": [SOIL],
-        "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]}, {"name": "left", "point": [0, 0], "normal": [1, 0]},
-                  {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
-        "particles": [{"x": width / 2, "y": 0.025 + big, "radius": big, "material": "soil"}],
-        "generators": [{"count": 60, "radius": R, "material": "soil", "region": [[0, 0], [width, 0.02]], "spacing": 1.05}]})
+    big = 10 * R  # 10 x the radius: 1000 x the mass (tests/scenes/boulder_on_bed.toml)
+    sc = load_scene(SCENES / "boulder_on_bed.toml")
     b = builder.build(sc)
     assert b.mass.max() / b.mass.min() == pytest.approx(1000)
     # dt from the smallest particle: the lightest mode (the bed's spheres) sets it
