@@ -9,8 +9,8 @@ A switched-off effect compiles away (`ti.static` on the frozen Config: no kernel
 so "off" measures what the effect costs; "bonds on, no clusters" is a spheres-only scene with
 `bonds = true` against `false`: an effect a scene does not use costs nothing.
 
-Each row: --rounds pairs (on, off) measured back to back, medians (the VM's speed swings by up
-to 3x within minutes). Protocol (`Simulation.run`: particles x steps / the run's whole wall
+Each row: --rounds pairs (on, off) measured back to back, medians (the VM's speed swings within
+minutes: benchmarks/NOTES.md). Protocol (`Simulation.run`: particles x steps / the run's whole wall
 time): 2 000 spheres, 0.05 s of
 collapse at the paper's dt, with the history probes (a row every 1e-3 s: kinetic energy,
 contacts, the probe particle's forces) against one row per 1 s, and with rendering (two movies at
@@ -68,7 +68,8 @@ def rate(sim, state, steps):
 
 def interleaved(make_on, make_off, measure, rounds):
     """Median over rounds of on and off measured back to back, and the median of their ratios:
-    this VM's speed swings by up to 3x within minutes, so only neighbours in time compare."""
+    this VM's speed swings within minutes, so only neighbours in time compare (benchmarks/NOTES.md,
+    "Whole-step figures on the team path", effects.py)."""
     on_sim, off_sim = make_on(), make_off()
     ons, offs = [], []
     for _ in range(rounds):

@@ -24,7 +24,7 @@ def one(scene, render: bool) -> dict:
 
 def outside(s) -> float:
     """Wall time not spent stepping: rendering does its work there. Comparing it, on against off,
-    takes out the stepping's own run-to-run noise (20 % on these VMs)."""
+    takes out the stepping's own run-to-run noise (benchmarks/NOTES.md, "Rendering cost")."""
     return s["wall_s"] - s["step_wall_time_s"]
 
 

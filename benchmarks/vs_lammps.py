@@ -82,7 +82,7 @@ def measures(x, radius, walls_on: bool) -> dict:
 
 def run_taichidem(scene, settle, collapse, arch):
     """In a child process: this process never starts Taichi, whose idle worker threads would
-    otherwise take CPU from LAMMPS (measured: LAMMPS ran up to 4x slower beside them)."""
+    otherwise take CPU from LAMMPS (benchmarks/NOTES.md, "Against LAMMPS", the pitfalls)."""
     import multiprocessing as mp  # noqa: PLC0415
 
     with mp.get_context("spawn").Pool(1) as pool:

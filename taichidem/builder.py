@@ -465,9 +465,10 @@ def stable_dt(m: float, K: float, eta: float = 0.0) -> float:
 def impact_speeds(scene: Scene, b: Bodies) -> dict:
     """The closing speeds the time step must resolve (m/s), from the largest initial speed v0 of
     any particle: a pair's 2 v0 (two particles meeting head on) and a wall's v0. Speeds gained
-    under gravity are not added: a scene's real drops are far shorter than its domain (taking the
-    domain's height made dt 3x smaller in the paper's pour for nothing), and settling under
-    gravity is what the oscillator estimate at `expected_overlap` covers (tested stable to 3x it)."""
+    under gravity are not added: a scene's real drops are far shorter than its domain (what taking
+    the domain's height would cost the paper's scenes: benchmarks/NOTES.md, "Impact resolution"),
+    and settling under gravity is what the oscillator estimate at `expected_overlap` covers (its
+    margin: benchmarks/NOTES.md, "The critical time step with damping")."""
     v0 = float(np.max(np.hypot(b.v[:, 0], b.v[:, 1]))) if b.n else 0.0
     return {"v0": v0, "pair": 2.0 * v0, "wall": v0}
 
@@ -501,8 +502,9 @@ def impact_dt(scene: Scene, b: Bodies) -> float:
     """The largest dt that resolves the fastest impact: the approach in one step, v dt, at most
     IMPACT_RESOLUTION of the impact's overlap (impact_overlap at the closing speed), for the
     lightest particle on a wall and on its twin; inf when nothing moves at the start. The paper's
-    incremental law gains energy in proportion: an undamped rebound from a wall gains about
-    0.8 v dt / delta (measured: +7 % at 0.1, +2 % at 0.025, which dt_safety = 0.25 gives)."""
+    incremental law gains energy in proportion to v dt / delta in an undamped rebound (the gain at
+    IMPACT_RESOLUTION and at the dt_safety x it that dt = "auto" takes: benchmarks/NOTES.md,
+    "Impact resolution")."""
     c = scene.contact
     best = math.inf
     with np.errstate(all="ignore"):
@@ -819,7 +821,7 @@ def _validate_overlaps(scene: Scene, b: Bodies):
 
 SLOTS = 12  # simulation.Simulation's default neighbour slots (a regrowth doubles the per-slot part)
 # numpy bytes a particle besides the fields: the Bodies (96 B), their pieces while built, validate's
-# pairs, the upload (measured: 1e6 spheres peaked at 1.42 GB, 0.98 GB of it fields; 500 B gives 1.48 GB)
+# pairs, the upload (against a measured peak: benchmarks/NOTES.md, "Memory")
 HOST_BYTES = 500
 MAX_PARTICLES = 2**31 - 2  # the kernels index particles with int32
 

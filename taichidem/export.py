@@ -29,7 +29,7 @@ What does not map (written as the nearest LAMMPS setting and listed in the deck'
 - precision f32: LAMMPS computes in double.
 
 LAMMPS 29 Sep 2021's `wall/gran` with `hertz/material` takes E_eff = E_w / (2 (1 - nu_w)) for a wall
-of modulus E_w (measured: the rest overlap of one sphere on the floor, three Poisson ratios);
+of modulus E_w (benchmarks/NOTES.md, "Against LAMMPS": the rest overlap of one sphere on the floor);
 the deck gives E_w = 2 (1 - nu) E* so that the wall is taichidem's rigid wall, E* = E / (1 - nu^2).
 """
 from __future__ import annotations
@@ -187,7 +187,8 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
         lines.append(f"group mat{k + 1} type {k + 1}")
     for w, name in enumerate(b.wall_names):
         (px, py), (nx, ny) = b.wall_point[w], b.wall_normal[w]
-        # an axis-aligned wall is LAMMPS's xplane / yplane (about 1.4x cheaper than a region, measured)
+        # an axis-aligned wall is LAMMPS's xplane / yplane (cheaper than a region: benchmarks/NOTES.md,
+        # "Against LAMMPS")
         plane = {(1.0, 0.0): f"xplane {_f(px)} NULL", (-1.0, 0.0): f"xplane NULL {_f(px)}",
                  (0.0, 1.0): f"yplane {_f(py)} NULL", (0.0, -1.0): f"yplane NULL {_f(py)}"}.get((float(nx), float(ny)))
         if plane is None:

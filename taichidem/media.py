@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 
 GIF_WIDTH_PX = 480
-# x264's "veryfast" preset: about a third of the default's CPU, which on a 2-core machine the
-# encoder takes from the simulation; the files are as small for these flat-coloured frames
+# x264's "veryfast" preset: less CPU than the default (CPU the encoder takes from the simulation on
+# a 2-core machine) for files as small with these flat-coloured frames (benchmarks/NOTES.md,
+# "Rendering cost")
 X264_FAST = ["-preset", "veryfast"]
 X264_CRF = 15  # imageio's quality 7 of 10, what the movies were made with before
 GIF_MAX_FRAMES = 60

@@ -266,7 +266,7 @@ def test_parallel_path_on_vulkan_matches_the_cpu(vulkan, precision):
     """The GPU path (one launch per step, atomics in the incoming lists) on Taichi's Vulkan
     backend, lavapipe here (Vulkan on the CPU: no GPU is lent to these machines), gives the CPU's
     result: bit-identical in f64, within 1e-9 m in f32 (the backends' f32 arithmetic differs in
-    the last bits: 4e-11 m after 3 000 steps, measured)."""
+    the last bits: benchmarks/NOTES.md, "Test margins")."""
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": precision, "seed": 3})
     runs = {}
     for arch in ("cpu", "vulkan", "cpu"):  # back to the CPU: the tests after this one run there

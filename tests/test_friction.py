@@ -486,7 +486,7 @@ def test_an_undamped_frictional_gas_never_gains_energy(mu):
     if mu == 0:
         assert Js.min() >= -omega_dt2
     else:
-        assert Js[-1] < -0.05  # friction took 5 % at least (measured: 19 %)
+        assert Js[-1] < -0.05  # friction took 5 % at least (what it takes: benchmarks/NOTES.md, "Test margins")
 
 
 # ------------------------------------------------------------------------------------------
@@ -660,9 +660,8 @@ def test_restitution_damping_rebounds_at_the_coefficient_asked_for(normal, e):
     """With the default dashpot mass, a pair and a particle on a wall both rebound at
     [contact] restitution: restitution_beta is calibrated on the reduced mass (a wall's is the
     particle's). The impacts last about 700 steps of 1e-6 s; the coefficient's error is first order
-    in dt (measured at 1e-6 s: +1.5e-3 paper, -3.2e-4 linear, relative; about half that at
-    5e-7 s), so 0.5 % bounds it with a margin of 3. (With the pair's dashpot on the particle mass,
-    the default before fefd22f, the pair rebounded at 0.500 and 0.733.)"""
+    in dt, and 0.5 % bounds it with a margin (the errors at 1e-6 s and 5e-7 s, and the pair's
+    rebound with its dashpot on the particle mass: benchmarks/NOTES.md, "Test margins")."""
     pair, wall = cached(rebounds, normal, e)
     assert wall == pytest.approx(e, rel=5e-3)
     assert pair == pytest.approx(e, rel=5e-3)
@@ -672,7 +671,7 @@ def test_restitution_damping_rebounds_at_the_coefficient_asked_for(normal, e):
 # A settled pile never gains kinetic energy
 # ------------------------------------------------------------------------------------------
 
-PILE_FLOOR_J = 1e-15  # J: all 54 particles at 1 um/s; rounding leaves about 1e-18 J (f32, measured)
+PILE_FLOOR_J = 1e-15  # J: all 54 particles at 1 um/s; above what rounding leaves (benchmarks/NOTES.md, "Test margins")
 
 
 def pile_scene(precision, normal, integrator):

@@ -226,7 +226,8 @@ def test_check_prints_the_impact_speed_it_assumed(tmp_path, capsys):
 
 def test_pair_closing_at_100_m_s_rebounds_with_dt_auto():
     # undamped paper law, a stiff grain (4 GPa): the impact overlaps 0.53 R* (max_overlap raised to 1
-    # for it). Before the impact speed entered dt = "auto" the pair left with +17 % energy.
+    # for it). Without the impact speed in dt = "auto" the pair gains energy (benchmarks/NOTES.md,
+    # "Impact resolution").
     sim = td.Simulation(td.Scene.from_dict(pair_dict(E=4e9, v=50.0, damping="none", max_overlap=1.0)))
     sim.step(round(4e-4 / sim.dt))
     st = sim.state()
@@ -238,8 +239,8 @@ def test_pair_closing_at_100_m_s_rebounds_with_dt_auto():
 
 def test_undamped_wall_rebound_at_10_m_s_keeps_its_energy():
     # The paper's incremental law takes K at the end of each increment: an undamped rebound gains
-    # energy about 0.8 v dt / delta_max (measured: +7 % at v dt = 0.1 delta, +2 % at 0.025). dt = "auto"
-    # is dt_safety (0.25) x IMPACT_RESOLUTION (0.1) x delta / v here: +2 % (it was +32 %).
+    # energy about 0.8 v dt / delta_max (benchmarks/NOTES.md, "Impact resolution"). dt = "auto" is
+    # dt_safety (0.25) x IMPACT_RESOLUTION (0.1) x delta / v here.
     d = {"simulation": {"dt": "auto", "precision": "f64", "gravity": [0, 0]},
          "domain": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
          "contact": {"normal": "paper", "damping": "none", "friction": 0.0, "max_overlap": 1.0},

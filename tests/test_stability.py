@@ -257,8 +257,8 @@ def test_settled_pile_does_not_creep(precision):
     assert max(e_rest[10:]) < 1e-4 * peak
     # not growing, beyond rounding: each step's gravity increment g dt is rounded to the precision's
     # epsilon, so the velocities may walk by up to eps g dt a step; `floor` is the kinetic energy
-    # of every particle moving at that bound after the second's steps (f32: 6e-16 J; measured
-    # 3.8e-18 J after 1 s, from 3e-19 at the start)
+    # of every particle moving at that bound after the second's steps (against the energies measured:
+    # benchmarks/NOTES.md, "Test margins")
     steps = round(1.0 / sim.dt)
     eps = float(np.finfo(np.float32 if precision == "f32" else np.float64).eps)
     floor = 0.5 * float(np.sum(st["mass"])) * (eps * G * sim.dt * steps) ** 2
