@@ -12,10 +12,9 @@ import time
 from pathlib import Path
 
 from . import builder
-from .scene import Scene, SceneError, load_scene
-from .protocol import Interrupted
-from .render import RenderError, check_frame_size, check_vulkan
-from .simulation import ArchError
+from .errors import ArchError, Interrupted, RenderError, SceneError
+from .render import check_frame_size, check_vulkan
+from .scene import Scene, load_scene
 
 EXIT_BAD_INPUT = 2
 

@@ -136,10 +136,9 @@ def main(scene, argv=None, parents=()) -> int:
     argparse parsers (add_help=False), so that --help lists their options too. Errors are one line
     on stderr, no traceback: bad input (a scene, a folder, no Vulkan) exits 2, a run that blew up 1,
     Ctrl-C (a checkpoint written) 128 + the signal."""
-    from .protocol import Interrupted
-    from .render import RenderError, check_frame_size
-    from .scene import SceneError
-    from .simulation import ArchError, Simulation
+    from .errors import ArchError, Interrupted, RenderError, SceneError
+    from .render import check_frame_size
+    from .simulation import Simulation
 
     name = getattr(scene, "name", None) or Path(sys.argv[0]).stem
     p = argparse.ArgumentParser(description=f"run the scene {name!r}", parents=list(parents))

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import RenderError
+
 GIF_WIDTH_PX = 480
 # x264's "veryfast" preset: less CPU than the default (CPU the encoder takes from the simulation on
 # a 2-core machine) for files as small with these flat-coloured frames (benchmarks/NOTES.md,
@@ -25,11 +27,6 @@ X264_MAX_SIDE_PX = 16384
 # H.264's largest level (6.2) holds 139264 macroblocks of 16 x 16 px a frame (8192 x 4352): what
 # players decode; the renderer's pixel bound (render.MAX_PIXELS), and the stacked movies'
 H264_MAX_PIXELS = 139264 * 256
-
-
-class RenderError(RuntimeError):
-    """Rendering was asked for but cannot run here (no Vulkan), or a movie could not be made. The
-    message is one line with the fix. (taichidem.render re-exports it: the same class.)"""
 
 
 def _partial(path: Path) -> Path:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import builder
-from .simulation import InstabilityError
+from .errors import InstabilityError, Interrupted, SceneError
 
 # What a run writes into its folder (the movies and stills only when rendering); `--overwrite`
 # removes exactly these, and a folder holding any of them holds a run.
@@ -227,8 +227,6 @@ def run_files(out) -> list:
 def prepare_folder(out, scene, overwrite: bool = False):
     """Check (before anything is written) that `out` can take a new run: a folder or nothing, not
     holding an earlier run unless `overwrite` (then that run's files are removed), writable."""
-    from .scene import SceneError
-
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SceneError(str(out), "--out", "is a file, not a folder", "give a folder path")
@@ -264,8 +262,6 @@ def check_progress(scene, state, source: str, n: int, dt: float):
     """A checkpoint's protocol progress must fit its scene (phase index, steps done at the
     checkpoint's dt, history rows, initial state): else a SceneError naming the file (an edited or
     foreign checkpoint)."""
-    from .scene import SceneError
-
     def max_steps(k):
         return max(1, round(scene.run_phases()[k].duration / dt))
 
@@ -290,11 +286,11 @@ def check_progress(scene, state, source: str, n: int, dt: float):
         raise bad("history rows of the wrong shape")
     initial = state.get("initial")
     if initial is not None and (not isinstance(initial, dict) or not {"left_m", "right_m", "height_m", "probe",
-                                                                      "time_s"} <= set(initial)):
-        raise bad("an initial state without its extent or probe")
+                                                                      "base", "time_s"} <= set(initial)):
+        raise bad("an initial state without its extent, probe or base")
     if initial is not None and not (isinstance(initial["probe"], int) and 0 <= initial["probe"] < n):
         raise bad(f"a probe particle {initial['probe']!r} outside 0..{n - 1}")
-    base = [] if initial is None else initial.get("base", [])
+    base = [] if initial is None else initial["base"]
     seen = state.get("base_tension_seen", [])
     for what, ids in (("base", base), ("base-in-tension", seen)):
         if not isinstance(ids, list) or any(not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < n
@@ -305,15 +301,6 @@ def check_progress(scene, state, source: str, n: int, dt: float):
 def outside_domain(sim, x):
     (x0, y0), (x1, y1) = sim.scene.domain.min, sim.scene.domain.max
     return np.sum((x[:, 0] < x0) | (x[:, 0] > x1) | (x[:, 1] < y0) | (x[:, 1] > y1))
-
-
-class Interrupted(KeyboardInterrupt):
-    """Ctrl-C, SIGTERM or SIGHUP during a run: a checkpoint was written; `taichidem run --resume DIR`
-    continues. `signum` is the signal's number (the CLI exits with 128 + signum)."""
-
-    def __init__(self, message, signum=signal.SIGINT):
-        super().__init__(message)
-        self.signum = int(signum)
 
 
 def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None = None,
@@ -412,15 +399,13 @@ class _Run:
         self.t_start = st.get("t_start", 0.0)
         self.initial = st.get("initial")
         self.probe = None if self.initial is None else self.initial["probe"]
-        self.base = None if self.initial is None else np.array(self.initial.get("base", []), dtype=np.int64)
+        self.base = None if self.initial is None else np.array(self.initial["base"], dtype=np.int64)
         self.base_tension_seen = set(st.get("base_tension_seen", []))  # base particles whose bonds went into tension
         self.history = [list(r) for r in st.get("history", [])]
         self.render_state = st.get("render")
         self.resumed = state is not None
         self.run_id = st.get("run_id")  # binds checkpoints to the run.json of their folder
-        # a bond counts as in tension beyond 0.1 % of a particle's weight, not at rounding noise
-        g = max(abs(self.scene.simulation.gravity[1]), 1e-12)
-        self.tension_floor = 1e-3 * float(sim.bodies.mass.mean()) * g
+        self.tension_floor = builder.tension_floor(self.scene, sim.bodies)
         o = self.scene.output
         self.next_checkpoint_time = (sim.time + o.checkpoint_every_s) if o.checkpoint_every_s else math.inf
         self.next_checkpoint_wall = self.wall0 + o.checkpoint_every_wall_s

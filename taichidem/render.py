@@ -36,6 +36,10 @@ from pathlib import Path
 import numpy as np
 import taichi as ti
 
+from . import builder
+from .errors import RenderError, SceneError
+from .media import H264_MAX_PIXELS
+
 BACKGROUND = (1.0, 1.0, 1.0)
 RIM = (0.12, 0.12, 0.12)
 WALL = (0.25, 0.25, 0.25)
@@ -56,11 +60,6 @@ QUALITATIVE = ((0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84,
                (0.58, 0.40, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.50, 0.50, 0.50),
                (0.74, 0.74, 0.13), (0.09, 0.75, 0.81))
 COLOR_MODES = ("layer", "cluster", "speed", "material")
-
-
-# Rendering was asked for but cannot run here (no Vulkan), or a movie could not be made: defined
-# in media.py (which has no Taichi) so that its movie writer raises the same class
-from .media import H264_MAX_PIXELS, RenderError  # noqa: E402,F401
 
 MAX_SIDE_PX = 8192  # each side of a frame (lavapipe's Vulkan limit is 16384, libx264's 16384)
 MAX_PIXELS = H264_MAX_PIXELS  # 35.7 Mpx: H.264 level 6.2's largest frame (MaxFS, 139264 macroblocks)
@@ -102,8 +101,6 @@ def check_size(view, width_px: int, source: str, default_view: bool = False):
     """Raise SceneError (one line: source, [output] key, the fix) when the frame that `view` at
     `width_px` needs is too large to render (see MAX_SIDE_PX, MAX_PIXELS): the height follows the
     view's aspect, so a tall view at an ordinary width is enough."""
-    from .scene import SceneError
-
     (w, h), _ = frame_size(view, width_px)
     problem = size_problem((w, h))
     if not problem:
@@ -190,9 +187,10 @@ class Renderer:
         self.color_by = color_by
         self.layers = layers
         self.speed_scale = float(speed_scale_m_s)
-        g = abs(sim.scene.simulation.gravity[1]) or 9.81
+        g = math.hypot(*sim.scene.simulation.gravity) or builder.STANDARD_GRAVITY  # the weight tension_floor takes
         self.force_scale = float(force_scale_N) if force_scale_N else float(b.mass.mean()) * g
-        self.tension_floor = 1e-3 * self.force_scale  # below this a bond is neither (rounding noise)
+        # a bond drawn in tension is one the history counts in tension, whatever the drawing's unit
+        self.tension_floor = builder.tension_floor(sim.scene, b)
         self.wall_width = 3.0 / self.size[1]
         self.set_view(self.view)
         try:

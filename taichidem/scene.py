@@ -17,19 +17,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional, Union
 
+from .errors import SceneError
+
 __all__ = ["Scene", "SceneError", "load_scene", "name_problem", "printable"]
-
-
-class SceneError(ValueError):
-    """A scene is malformed. The message is one line: where, which key, and the fix."""
-
-    def __init__(self, source: str, key: str, problem: str, fix: str = ""):
-        self.source, self.key, self.problem, self.fix = source, key, problem, fix
-        msg = f"{source}: {key}: {problem}"
-        if fix:
-            msg += f"; fix: {fix}"
-        # one line whatever the input held: control characters (a key "\x1e", a newline) escaped
-        super().__init__("".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in msg))
 
 
 def printable(text: str) -> str:

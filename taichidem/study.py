@@ -28,11 +28,13 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import builder
+from .errors import SceneError
 from .scene import Scene
 
 SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}  # paper Table 4.1
@@ -42,88 +44,84 @@ LINEAR_K = 2 * (1.0 / (2 * (1 - 0.28**2) / 4.0e6)) * 0.1 * R / 2  # N/m, 434: th
 HERTZ_TIME = 0.8 * math.gamma(0.4) * math.gamma(0.5) / math.gamma(0.9)  # 2.9433: t = HERTZ_TIME d_max / v
 FRICTION = 0.05  # paper Table 4.1 (the collapse; the impact and the column are frictionless)
 IMPACT_SPEED = 0.5  # m/s closing speed
-# The specimen above (material, radius, linear stiffness, friction) is the paper's; `specimen(scene)`
-# takes a scene's instead, and every problem's geometry is sized in radii.
 
 
-def specimen(scene: Scene) -> dict:
+@dataclass(frozen=True)
+class Specimen:
+    """The particles every problem is made of, passed to each (so studies of several specimens can
+    run side by side): a material (a [[materials]] entry, named "soil"), the radius (m), the linear
+    law's stiffness (N/m) and the collapse's friction. PAPER is the paper's; `specimen(scene)` takes
+    a scene's. Every problem's geometry is sized in radii."""
+
+    soil: dict
+    radius: float
+    linear_k: float
+    friction: float
+
+    @property
+    def e_pair(self) -> float:  # E* of two particles, Pa
+        return 1.0 / (2 * (1 - self.soil["poisson_ratio"] ** 2) / self.soil["young_modulus"])
+
+    @property
+    def e_wall(self) -> float:  # E* of a particle on a rigid wall, Pa
+        return self.soil["young_modulus"] / (1 - self.soil["poisson_ratio"] ** 2)
+
+    @property
+    def mass(self) -> float:  # kg, a disk's mass as a sphere's (the simulation's)
+        return 4.0 / 3.0 * math.pi * self.radius**3 * self.soil["density"]
+
+
+PAPER = Specimen(SOIL, R, LINEAR_K, FRICTION)
+
+
+def specimen(scene: Scene) -> Specimen:
     """The study's specimen from a scene: its first material, the radius of its first generator
     (else of its first particle), its friction, and its linear stiffness (else the Hertz tangent
     stiffness of two particles at 1 % overlap)."""
-    from .scene import SceneError
-
     if not scene.materials:
         raise SceneError(scene.source, "materials", "the study needs a material", "add a [[materials]] entry")
     m = scene.materials[0]
     radius = scene.generators[0].radius if scene.generators else scene.particles[0].radius
     e_pair = 1.0 / (2 * (1 - m.poisson_ratio**2) / m.young_modulus)
     k = scene.contact.stiffness or 2 * e_pair * 0.1 * radius / 2  # 2 E* sqrt(R* 0.01 R*)
-    return {"SOIL": {"name": "soil", "density": m.density, "young_modulus": m.young_modulus,
-                     "poisson_ratio": m.poisson_ratio}, "R": radius, "LINEAR_K": float(k),
-            "FRICTION": scene.contact.friction}
-
-
-class _Specimen:
-    """Within the block, the module's specimen is the given one (the problems read it)."""
-
-    def __init__(self, values: dict | None):
-        self.values, self.saved = values or {}, {}
-
-    def __enter__(self):
-        g = globals()
-        self.saved = {k: g[k] for k in self.values}
-        g.update(self.values)
-
-    def __exit__(self, *exc):
-        globals().update(self.saved)
-        return False
+    return Specimen({"name": "soil", "density": m.density, "young_modulus": m.young_modulus,
+                     "poisson_ratio": m.poisson_ratio}, radius, float(k), scene.contact.friction)
 
 
 def _scene(particles, normal, integrator, precision, walls=(), gravity=(0.0, 0.0), damping="none",
-           friction=0.0, domain=None) -> Scene:
+           friction=0.0, domain=None, sp: Specimen = PAPER) -> Scene:
+    R = sp.radius
     domain = domain or ((-25 * R, -25 * R), (25 * R, 25 * R))
     return Scene.from_dict({
         "simulation": {"dt": 1e-6, "precision": precision, "gravity": list(gravity), "integrator": integrator},
         "domain": {"min": list(domain[0]), "max": list(domain[1])},
         "contact": {"normal": normal, "damping": damping, "friction": friction,
-                    **({"stiffness": LINEAR_K} if normal == "linear" else {})},
-        "materials": [SOIL], "walls": [dict(w) for w in walls],
+                    **({"stiffness": sp.linear_k} if normal == "linear" else {})},
+        "materials": [sp.soil], "walls": [dict(w) for w in walls],
         "particles": [{"material": "soil", "radius": R, **p} for p in particles]})
 
 
-def _e_pair():
-    return 1.0 / (2 * (1 - SOIL["poisson_ratio"] ** 2) / SOIL["young_modulus"])
-
-
-def _e_wall():
-    return SOIL["young_modulus"] / (1 - SOIL["poisson_ratio"] ** 2)
-
-
-def _mass():
-    return 4.0 / 3.0 * math.pi * R**3 * SOIL["density"]
-
-
-def impact_theory(normal: str, hertz: bool = False) -> dict:
+def impact_theory(normal: str, hertz: bool = False, sp: Specimen = PAPER) -> dict:
     """Peak overlap (m), peak force (N), contact time (s), rebound speed (m/s) of the head-on
     impact for a law's exact solution (or Hertz's, hertz=True)."""
-    m_star, r_star, v = _mass() / 2, R / 2, IMPACT_SPEED
+    m_star, r_star, v, k = sp.mass / 2, sp.radius / 2, IMPACT_SPEED, sp.linear_k
     if normal == "linear" and not hertz:
-        d = v * math.sqrt(m_star / LINEAR_K)
-        return {"overlap": d, "force": LINEAR_K * d, "time": math.pi * math.sqrt(m_star / LINEAR_K), "rebound": v}
-    e = _e_pair() * (2.0 / 3.0 if normal == "paper" and not hertz else 1.0)
+        d = v * math.sqrt(m_star / k)
+        return {"overlap": d, "force": k * d, "time": math.pi * math.sqrt(m_star / k), "rebound": v}
+    e = sp.e_pair * (2.0 / 3.0 if normal == "paper" and not hertz else 1.0)
     d = (15 * m_star * v * v / (16 * e * math.sqrt(r_star))) ** 0.4
     return {"overlap": d, "force": 4.0 / 3.0 * e * math.sqrt(r_star) * d**1.5, "time": HERTZ_TIME * d / v, "rebound": v}
 
 
-def column_theory(normal: str, n: int) -> np.ndarray:
+def column_theory(normal: str, n: int, sp: Specimen = PAPER) -> np.ndarray:
     """Overlaps (m) of the contacts of a resting column of n, bottom (the floor's) first."""
-    m, g = _mass(), 9.81
+    m, g = sp.mass, 9.81
     out = []
     for k in range(n, 0, -1):  # the floor carries n m g, the top pair m g
         F = k * m * g
-        e, r = (_e_wall(), R) if k == n else (_e_pair(), R / 2)
+        e, r = (sp.e_wall, sp.radius) if k == n else (sp.e_pair, sp.radius / 2)
         if normal == "linear":
-            out.append(F / LINEAR_K)
+            out.append(F / sp.linear_k)
         else:
             coeff = (8.0 / 9.0 if normal == "paper" else 4.0 / 3.0) * e * math.sqrt(r)
             out.append((F / coeff) ** (2.0 / 3.0))
@@ -133,9 +131,10 @@ def column_theory(normal: str, n: int) -> np.ndarray:
 class _Problem:
     """One problem's Simulation for a (law, integrator, precision), reset for each dt."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, sp: Specimen = PAPER):
         from .simulation import Simulation
 
+        self.sp = sp
         self.sim = Simulation(scene)
         self.start = self.sim.fields.to_numpy()
         self.crit = builder.critical_dt(scene, self.sim.bodies)
@@ -150,7 +149,7 @@ def run_impact(p: _Problem, dt: float, expected_time: float) -> dict:
     """Step through the impact; contact start and end are interpolated between steps from the gap
     (so the contact time is not quantised to dt); the peaks are the largest seen at a step."""
     p.reset(dt)
-    sim = p.sim
+    sim, R = p.sim, p.sp.radius
     peak_d = peak_f = 0.0
     t_on = t_off = None
     prev = None  # (time, overlap) of the last step
@@ -174,18 +173,20 @@ def run_impact(p: _Problem, dt: float, expected_time: float) -> dict:
             "rebound": float(v[1, 0] - v[0, 0]), "steps": sim.steps, "step_wall_s": sim.step_wall_s}
 
 
-def _impact_scene(normal, integrator, precision):
+def _impact_scene(normal, integrator, precision, sp: Specimen = PAPER):
+    R = sp.radius
     gap = 0.2 * R
     v = IMPACT_SPEED / 2
     return _scene([{"x": -R - gap / 2, "y": 0.0, "vx": v}, {"x": R + gap / 2, "y": 0.0, "vx": -v}],
-                  normal, integrator, precision)
+                  normal, integrator, precision, sp=sp)
 
 
-def _column_scene(normal, integrator, precision, n=8):
+def _column_scene(normal, integrator, precision, n=8, sp: Specimen = PAPER):
     # stacked touching (no overlap), settled by critical damping
+    R = sp.radius
     ps = [{"x": 0.0, "y": R + 2 * R * k} for k in range(n)]
     return _scene(ps, normal, integrator, precision, walls=[{"name": "floor", "point": [0, 0], "normal": [0, 1]}],
-                  gravity=(0.0, -9.81), damping="critical", domain=((-25 * R, -5 * R), (25 * R, 25 * R)))
+                  gravity=(0.0, -9.81), damping="critical", domain=((-25 * R, -5 * R), (25 * R, 25 * R)), sp=sp)
 
 
 def run_column(p: _Problem, dt: float, normal: str) -> dict:
@@ -195,19 +196,21 @@ def run_column(p: _Problem, dt: float, normal: str) -> dict:
     c = sim.contacts()
     ybase = np.where(c["j"] < 0, -1.0, sim.state()["x"][c["i"], 1])  # floor contact first, then upwards
     overlap = c["overlap"][np.argsort(ybase)]
-    theory = column_theory(normal, sim.config.n)
+    theory = column_theory(normal, sim.config.n, p.sp)
     if len(overlap) != len(theory):
         return {"column_error": float("inf"), "step_wall_s": sim.step_wall_s}
     return {"column_error": float(np.max(np.abs(overlap - theory) / theory)), "step_wall_s": sim.step_wall_s}
 
 
-def _collapse_scene(normal, integrator, precision, count):
+def _collapse_scene(normal, integrator, precision, count, sp: Specimen = PAPER):
+    R = sp.radius
     width = 10 * R  # 2 cm for the paper's particles
     return Scene.from_dict({
         "simulation": {"dt": "auto", "precision": precision, "integrator": integrator, "seed": 5},
         "domain": {"min": [-100 * R, -5 * R], "max": [width + 100 * R, 100 * R]},
-        "contact": {"normal": normal, "friction": FRICTION, **({"stiffness": LINEAR_K} if normal == "linear" else {})},
-        "materials": [SOIL],
+        "contact": {"normal": normal, "friction": sp.friction,
+                    **({"stiffness": sp.linear_k} if normal == "linear" else {})},
+        "materials": [sp.soil],
         "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]}, {"name": "left", "point": [0, 0], "normal": [1, 0]},
                   {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
         "generators": [{"count": count, "radius": R, "material": "soil", "region": [[0, 0], [width, 95 * R]],
@@ -217,13 +220,13 @@ def _collapse_scene(normal, integrator, precision, count):
 class _Collapse(_Problem):
     """The settled state (filled once per law, f64) collapsing for `duration` s."""
 
-    def __init__(self, scene: Scene, settled: dict, duration: float):
-        super().__init__(scene)
+    def __init__(self, scene: Scene, settled: dict, duration: float, sp: Specimen = PAPER):
+        super().__init__(scene, sp)
         common = {k: v for k, v in settled.items() if k in self.sim.fields.layout and
                   self.sim.fields.layout[k][1] == v.shape}
         self.start = {**self.start, **common}
         self.duration = duration
-        self.right = 10 * R
+        self.right = 10 * sp.radius
 
     def run(self, dt: float) -> dict:
         self.reset(dt)
@@ -236,11 +239,11 @@ class _Collapse(_Problem):
                 "steps": sim.steps, "step_wall_s": sim.step_wall_s, "n": sim.config.n}
 
 
-def settle(normal: str, count: int) -> dict:
+def settle(normal: str, count: int, sp: Specimen = PAPER) -> dict:
     """The collapse problem's initial state for a law: poured and settled in f64 (at dt = auto)."""
     from .simulation import Simulation
 
-    sc = _collapse_scene(normal, "euler", "f64", count)
+    sc = _collapse_scene(normal, "euler", "f64", count, sp)
     sim = Simulation(sc)
     for _ in range(200):
         sim.step(max(1, round(0.005 / sim.dt)))
@@ -263,12 +266,9 @@ COLUMNS = ["normal", "integrator", "precision", "dt_fraction", "dt_s", "impact_o
 def sweep(plan: dict, progress=print, scene: Scene | None = None) -> list[dict]:
     """Every setting of the plan; rows with COLUMNS. Errors are relative unless named _R (in radii).
     scene: study its material and particle size (`specimen`) instead of the paper's."""
-    with _Specimen(specimen(scene) if scene is not None else None):
-        return _sweep(plan, progress)
-
-
-def _sweep(plan, progress) -> list[dict]:
     from .simulation import init_taichi
+
+    sp = PAPER if scene is None else specimen(scene)
 
     rows = []
     settled = {normal: None for normal in plan["normals"]}
@@ -277,13 +277,13 @@ def _sweep(plan, progress) -> list[dict]:
         for normal, integrator in itertools.product(plan["normals"], plan["integrators"]):
             if settled[normal] is None:
                 init_taichi("cpu", "f64")
-                settled[normal] = settle(normal, plan["count"])
+                settled[normal] = settle(normal, plan["count"], sp)
                 init_taichi("cpu", precision)
-            imp = _Problem(_impact_scene(normal, integrator, precision))
-            col = _Problem(_column_scene(normal, integrator, precision))
-            coll = _Collapse(_collapse_scene(normal, integrator, precision, plan["count"]), settled[normal],
-                             plan["duration"])
-            own, hertz = impact_theory(normal), impact_theory(normal, hertz=True)
+            imp = _Problem(_impact_scene(normal, integrator, precision, sp), sp)
+            col = _Problem(_column_scene(normal, integrator, precision, sp=sp), sp)
+            coll = _Collapse(_collapse_scene(normal, integrator, precision, plan["count"], sp), settled[normal],
+                             plan["duration"], sp)
+            own, hertz = impact_theory(normal, sp=sp), impact_theory(normal, hertz=True, sp=sp)
             crit = coll.crit  # one dt for all three: the damped estimate the paper's scenes get
             for frac in plan["fractions"]:
                 dt = frac * crit
@@ -308,8 +308,8 @@ def _sweep(plan, progress) -> list[dict]:
         ref = min((r for r in group if r["precision"] == "f64"), key=lambda r: r["dt_fraction"])
         for r in group:
             r["collapse_height_error"] = abs(r["_height"] - ref["_height"]) / ref["_height"]
-            r["collapse_runout_error"] = abs(r["_runout"] - ref["_runout"]) / max(abs(ref["_runout"]), R)
-            r["collapse_position_error_R"] = float(np.sqrt(np.mean(np.sum((r["_x"] - ref["_x"]) ** 2, axis=1)))) / R
+            r["collapse_runout_error"] = abs(r["_runout"] - ref["_runout"]) / max(abs(ref["_runout"]), sp.radius)
+            r["collapse_position_error_R"] = float(np.sqrt(np.mean(np.sum((r["_x"] - ref["_x"]) ** 2, axis=1)))) / sp.radius
     for r in rows:
         for k in ("_x", "_height", "_runout"):
             r.pop(k)

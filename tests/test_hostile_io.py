@@ -109,6 +109,13 @@ def _broken_checkpoints(good: Path):
     cnt = arrays["field_nb_count"].copy()
     cnt[0] = nb.shape[1]
     yield "a neighbour out of range", edited(field_nb_j=nb, field_nb_count=cnt)
+    # each pair is held once, in its lower index's row: a pair in both rows too (the full lists of
+    # a format that was never released, or an edit) is refused, not counted twice
+    nb, cnt = arrays["field_nb_j"].copy(), arrays["field_nb_count"].copy()
+    for i, j in ((0, 1), (1, 0)):
+        nb[i, cnt[i]] = j
+        cnt[i] += 1
+    yield "a pair in both rows", edited(field_nb_j=nb, field_nb_count=cnt)
     for key, value in (("phase", 7), ("phase", -1), ("done", -5), ("history", [[1, 2]])):
         m = json.loads(json.dumps(meta))
         m["extra"]["protocol"][key] = value
@@ -143,7 +150,7 @@ def test_broken_checkpoints_are_refused_in_one_line(scene_file, tmp_path, capsys
         assert "checkpoint" in line, (what, line)
         assert not (out / "final.npz").exists() and not (out / "summary.json").exists(), what
         kinds += 1
-    assert kinds == 11
+    assert kinds == 12
     (out / "checkpoint.npz").write_bytes(good.read_bytes())  # the real one still resumes
     assert main(["run", "--resume", str(out), "--quiet"]) == 0
 

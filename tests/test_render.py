@@ -130,6 +130,39 @@ def test_bond_tension_and_compression_in_their_colours():
         r.close()
 
 
+def test_one_tension_floor_for_history_and_skeleton_with_gravity_off(tmp_path):
+    # no gravity, so the particles weigh nothing: a bond is in tension beyond 0.1 % of their weight
+    # under standard gravity (what the paper's gravity gives), one floor for the history's count and
+    # the skeleton's colour whatever the drawing's force unit. A bond pulled by far less is neither
+    # counted nor drawn in tension (the history's floor was ~0: it counted what was not drawn).
+    import csv
+
+    from taichidem import builder
+
+    v = 1e-6  # m/s
+    ps = [{"x": -0.02 - R_BIG, "y": 0.0, "radius": R_BIG, "cluster": 0, "vx": -v},
+          {"x": -0.02 + R_BIG, "y": 0.0, "radius": R_BIG, "cluster": 0, "vx": v}]
+    d = scene(ps, contact={"damping": "none", "friction": 0.0}).raw
+    d["simulation"]["duration"] = 2e-5
+    d["output"] = {"history_interval": 1e-5}
+    sim = td.Simulation(td.Scene.from_dict(d))
+    floor = builder.tension_floor(sim.scene, sim.bodies)
+    assert floor == 1e-3 * float(sim.bodies.mass.mean()) * 9.81
+    assert builder.tension_floor(scene(ps, gravity=(0.0, -9.81)), sim.bodies) == floor
+    sim.run(tmp_path)
+    c = sim.contacts()
+    fn = c["normal_force"][c["bonded"]]
+    assert len(fn) == 1 and -floor < fn[0] < 0  # the premise: the bond pulls, below the floor
+    with open(tmp_path / "history.csv", newline="") as fh:
+        assert [int(r["bonds_in_tension"]) for r in csv.DictReader(fh)] == [0, 0, 0]
+    r = render.Renderer(sim, view=VIEW, width_px=256, force_scale_N=1e-9)
+    try:
+        assert r.tension_floor == floor
+        assert close_to(color_at(r.frame("skeleton"), r.view, r.size, -0.02, 0.0), render.BOND_COMPRESSION)
+    finally:
+        r.close()
+
+
 def test_force_classes_widen_with_force():
     # the same geometry drawn with a force scale 100x smaller puts the contact in a wider class
     ps = [{"x": -0.0049, "y": 0.0, "radius": R_BIG}, {"x": 0.0049, "y": 0.0, "radius": R_BIG}]

@@ -80,11 +80,11 @@ def test_a_scene_gives_its_material_and_size(tmp_path):
                           "generators": [{"count": 10, "radius": 0.001, "material": "rock",
                                           "region": [[0.0, 0.0], [0.05, 0.05]]}]})
     spec = study.specimen(sc)
-    assert spec["R"] == 0.001 and spec["SOIL"]["young_modulus"] == 4.0e7 and spec["FRICTION"] == 0.3
+    assert spec.radius == 0.001 and spec.soil["young_modulus"] == 4.0e7 and spec.friction == 0.3
     plan = {"fractions": (0.008, 0.25), "precisions": ("f64",), "integrators": ("euler",), "normals": ("hertz",),
             "count": 12, "duration": 0.01}
     rows = study.sweep(plan, progress=lambda line: None, scene=sc)
     fine, coarse = rows
     assert fine["impact_force_error"] < 1e-3 and fine["column_overlap_error"] < 1e-3
     assert fine["impact_force_error"] < coarse["impact_force_error"]
-    assert study.R == 0.002  # the paper's specimen is back afterwards
+    assert study.PAPER.radius == study.R == 0.002  # the paper's specimen untouched: nothing was swapped
