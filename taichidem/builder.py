@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .physics.damping import dashpot_coefficient_host, restitution_beta
+from .physics.normal import hertz_tangent_stiffness
 from .scene import Scene, SceneError
 
 # Cluster templates: member centres in units of the member radius R, members touching (distance 2R).
@@ -406,14 +408,26 @@ def _cluster_draws(rng, count: int, n_shapes: int):
     return u, pick, theta
 
 
+STANDARD_GRAVITY = 9.81  # m/s^2
+
+
+def tension_floor(scene: Scene, b: Bodies) -> float:
+    """The pull (N) beyond which a bond counts as in tension, wherever taichidem counts or draws it
+    (history.csv's bonds_in_tension and base_in_tension, the summary's base_particles_in_tension,
+    the skeleton's tension colours): 0.1 % of the mean particle weight m |g| (6.3e-7 N for the
+    paper's grains), far above the rounding noise of a bond at rest and far below any load that
+    matters. The weight is the scene's gravity vector's even with [effects] gravity = false, so a
+    run and its gravity-off twin count against the same floor. With a zero gravity vector the
+    particles weigh nothing (a floor of 0 would count rounding noise as tension): the weight they
+    would have under standard gravity stands in, a fixed force of the particles' own scale that,
+    unlike one taken from the loads (the largest force so far), does not move during a run."""
+    g = math.hypot(*scene.simulation.gravity) or STANDARD_GRAVITY
+    return 1e-3 * float(b.mass.mean()) * g
+
+
 # --------------------------------------------------------------------------------------------
 # Stiffness and time-step estimates (PHYSICS.md "Stiffness", "Clusters", "Time step")
 # --------------------------------------------------------------------------------------------
-
-
-def hertz_tangent_stiffness(E_star, R_star, overlap):
-    """dP/d(delta) = 2 E* a, a = sqrt(R* delta) (N/m)."""
-    return 2.0 * E_star * np.sqrt(R_star * overlap)
 
 
 def default_bond_stiffness(scene: Scene, b: Bodies) -> float:
@@ -530,15 +544,10 @@ def oscillator_dt(scene: Scene, b: Bodies) -> float:
     k = int(np.argmin(b.mass))
     m, R, I, comp = b.mass[k], b.radius[k], b.inertia[k], b.compliance[k]
     damping = c.damping if fx.damping else "none"
-    if damping == "restitution":
-        from .laws import restitution_beta
+    beta = restitution_beta(c.normal, c.restitution) if damping == "restitution" else 0.0
 
-        beta = restitution_beta(c.normal, c.restitution)
-    else:
-        beta = 0.0
-
-    def eta(m_d, K):  # laws.dashpot_coefficient
-        return {"critical": 2.0 * np.sqrt(m_d * K), "restitution": beta * np.sqrt(m_d * K)}.get(damping, 0.0)
+    def eta(m_d, K):
+        return dashpot_coefficient_host(damping, beta, m_d, K)
 
     def K_normal(E_star, R_star, m_star, v):
         if c.normal == "linear":
@@ -553,7 +562,7 @@ def oscillator_dt(scene: Scene, b: Bodies) -> float:
         (_, _, _, _, v_wall), (_, _, _, _, v_pair) = _impact_modes(scene, b)
         ratio = c.shear_ratio if c.shear_ratio is not None else float(b.shear_ratio.max())
         rot = fx.rotation
-        m_pair_d = m / 2 if c.reduced_mass else m  # kernels.damping_mass for equal particles
+        m_pair_d = m / 2 if c.reduced_mass else m  # physics.damping.damping_mass for equal particles
         t_mass = 1.0 / (1.0 / m + (R * R / I if rot else 0.0))  # the contact point's mass
         modes = []  # (mass, stiffness, dashpot)
         for m_eff, K, m_d in ((m, K_normal(1.0 / comp, R, m, v_wall), m),
@@ -651,7 +660,7 @@ def validate(scene: Scene, b: Bodies) -> list:
                          f"max={list(scene.domain.max)})", "give the region the particles use, in m")
     with np.errstate(all="ignore"):
         _validate_bodies(scene, b, lo, hi)
-        _validate_grid(scene, b)
+        check_grid(scene, b)
         _validate_overlaps(scene, b)
         k = int(np.argmin(b.mass))
         mat = scene.materials[int(b.material[k])]
@@ -756,24 +765,32 @@ def _validate_bodies(scene: Scene, b: Bodies, lo: float, hi: float):
                              f"{list(scene.walls[w].normal)})", "give a direction such as [0, 1]")
 
 
-# the cell grid the simulation makes (simulation.py SKIN, MAX_CELLS; checked equal in the tests)
-GRID_SKIN = 0.25
-GRID_MAX_CELLS = 50_000_000
+# The neighbour grid: a Verlet-list skin of 0.25 x the smallest radius, cells of the largest list
+# distance 2 R_max + skin (so neighbours lie in the 9 cells around), and a cap on the cells.
+SKIN = 0.25
+GRID_MAX_CELLS = 50_000_000  # 400 MB of cell arrays: a domain far larger than its particles' reach
+
+
+def grid(scene: Scene, r_min: float, r_max: float) -> tuple:
+    """(skin m, cell size m, cells in x and y as floats: inf if beyond counting) of the grid."""
+    skin = SKIN * r_min
+    cell = (2.0 * r_max + skin) * 1.0001
+    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
+    with np.errstate(all="ignore"):
+        return skin, cell, (float(max(1.0, np.ceil((x1 - x0) / cell))), float(max(1.0, np.ceil((y1 - y0) / cell))))
 
 
 def grid_cells(scene: Scene, r_min: float, r_max: float) -> float:
-    """Cells of the simulation's grid (cell = 2 r_max + skin): a float, inf if beyond counting."""
-    cell = (2.0 * r_max + GRID_SKIN * r_min) * 1.0001
-    (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
-    with np.errstate(all="ignore"):
-        return float(max(1.0, np.ceil((x1 - x0) / cell)) * max(1.0, np.ceil((y1 - y0) / cell)))
+    """Cells of the simulation's grid: a float, inf if beyond counting."""
+    nx, ny = grid(scene, r_min, r_max)[2]
+    return nx * ny
 
 
-def _validate_grid(scene: Scene, b: Bodies):
-    cells = grid_cells(scene, float(b.radius.min()), float(b.radius.max()))
-    if not cells <= GRID_MAX_CELLS:
-        cell = (2.0 * float(b.radius.max()) + GRID_SKIN * float(b.radius.min())) * 1.0001
-        raise SceneError(scene.source, "[domain]", f"needs {cells:.3g} grid cells of {cell:.3g} m (2 x the largest "
+def check_grid(scene: Scene, b: Bodies):
+    """Refuse (SceneError) a domain that needs more than GRID_MAX_CELLS cells."""
+    _, cell, (nx, ny) = grid(scene, float(b.radius.min()), float(b.radius.max()))
+    if not nx * ny <= GRID_MAX_CELLS:
+        raise SceneError(scene.source, "[domain]", f"needs {nx * ny:.3g} grid cells of {cell:.3g} m (2 x the largest "
                          f"radius + skin), more than {GRID_MAX_CELLS:.0e}",
                          "shrink the domain to where the particles go")
 
@@ -816,7 +833,7 @@ def _validate_overlaps(scene: Scene, b: Bodies):
 
 
 # --------------------------------------------------------------------------------------------
-# Memory: what a run of a scene needs (kernels.Fields' layout), known before anything is built
+# Memory: what a run of a scene needs (engine.layout's fields), known before anything is built
 # --------------------------------------------------------------------------------------------
 
 SLOTS = 12  # simulation.Simulation's default neighbour slots (a regrowth doubles the per-slot part)
@@ -828,19 +845,16 @@ MAX_PARTICLES = 2**31 - 2  # the kernels index particles with int32
 
 def field_bytes(n: int, slots: int = SLOTS, bond_slots: int = 0, n_walls: int = 0, ncell: int = 0,
                 real: str = "f32", serial: bool = False, friction: bool = True, verlet: bool = False) -> int:
-    """Bytes of kernels.Fields for these counts, without allocating them (the same layout; the state
-    fields twice, for the backup; tests/test_hostile_scene.py checks it against Fields.nbytes)."""
-    r, S, B = (4 if real == "f32" else 8), slots, bond_slots
-    per = 2 * 16 * 2 + 8 * 2  # x, x_ref (f64 vectors), phi (f64), each with its backup
-    per += 2 * r * 2 + r * 2 + 7 * r  # v, omega (+ backups); the 7 model fields (radius, mass, inverses...)
-    per += 4 + 4 + 4 + 4 * 2  # cluster; particle_cell, cell_particles; nb_count (+ backup)
-    per += 2 * 4 * S * 2 + 2 * r * S * 2  # nb_j, c_touch; c_en, c_fn (+ backups)
-    per += 24 + 3 * r + 3 * r if serial else 3 * r + 2 * r * S + 4 + 8 * S  # double buffer, pair_* | own_*, c_f, in_*
-    per += 2 * r * S * 2 if friction else 0  # c_es, c_fs (+ backups)
-    per += 3 * r * 2 if verlet else 0  # acc, alpha (+ backups)
-    per += 4 + 4 * B + r * B + 4 * r * B * 2 if B else 0  # b_count, b_j, b_length; b_es, b_em, b_fn, b_fs (+ backups)
-    flags = 4 * (2 + 2 + 1 + 1 + 1 + 2) + r + (0 if serial else 12)  # ... and ke_max
-    return n * per + 8 * ncell + max(n_walls, 1) * (16 + 2 * r + 4 + r) + flags  # walls: point, normal, on, mu
+    """Bytes of the engine's fields for these counts, without allocating them (engine.layout's
+    table; the state fields twice, for the backup)."""
+    from types import SimpleNamespace
+
+    from .engine import layout
+
+    cfg = SimpleNamespace(n=n, slots=slots, bond_slots=bond_slots, bonds=bond_slots > 0, n_walls=n_walls,
+                          grid_shape=(ncell, 1), real=real, serial=serial, friction=friction,
+                          integrator="verlet" if verlet else "euler")
+    return layout.field_bytes(cfg)
 
 
 def estimated_particles(scene: Scene) -> int:
@@ -853,7 +867,7 @@ def estimated_particles(scene: Scene) -> int:
 
 
 def memory_estimate(scene: Scene, b: Bodies | None = None) -> dict:
-    """Bytes a run of the scene needs: kernels.Fields at SLOTS neighbour slots (the larger of the
+    """Bytes a run of the scene needs: the engine's fields at SLOTS neighbour slots (the larger of the
     serial and the two-pass layouts) and the numpy arrays (HOST_BYTES a particle, the bond upload).
     From the built bodies if given, else from the counts (estimated_particles; bonds: 3 a member)."""
     if b is not None:

@@ -40,9 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from . import builder
-from .laws import restitution_beta
+from .physics.damping import restitution_beta
 from .scene import Scene
-from .simulation import SKIN  # the same neighbour skin as taichidem's lists
+from .builder import SKIN  # the same neighbour skin as taichidem's lists
 
 LAMMPS_VERSION = "29 Sep 2021 (Debian package lammps 20220106)"
 

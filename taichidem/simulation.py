@@ -19,36 +19,22 @@ from pathlib import Path
 import numpy as np
 import taichi as ti
 
-from . import builder
-from .kernels import Config, Fields, make_kernels
-from .laws import restitution_beta
+from . import builder, model
+from .engine import PATHS, Fields, layout, make_kernels
+from .physics import bond, contact
+from .errors import ArchError, InstabilityError, SceneError
+from .model import Config
 from .scene import Scene
 
 ARCHS = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan"}
 _runtime = {"key": None, "threads": 1}
 
-# Kernel paths (all compute each pair once and give bit-identical results, kernels.py): "serial"
-# (one thread, many steps per launch), "team" (the CPU's threads, many steps per launch, meeting
-# at barriers), "parallel" (one parallel launch per step: the GPU). On the CPU with two threads
-# or more, the team runs from this many particles (benchmarks/NOTES.md has the crossover measured).
-PATHS = ("serial", "team", "parallel")
+# Kernel paths (engine.paths; all compute each pair once and give bit-identical results):
+# "serial" (one thread, many steps per launch), "team" (the CPU's threads, many steps per launch,
+# meeting at barriers), "parallel" (one parallel launch per step: the GPU). On the CPU with two
+# threads or more, the team runs from this many particles (benchmarks/NOTES.md has the crossover).
 TEAM_FROM = 500
 CHUNK_STEPS = 500  # steps between overflow checks (and device-side snapshots to redo from)
-SKIN = 0.25  # Verlet-list skin, as a fraction of the smallest radius
-MAX_CELLS = 50_000_000  # 400 MB of cell arrays: a domain far larger than its particles' reach
-
-
-class ArchError(RuntimeError):
-    """The asked-for backend (or CPU thread count) is not available on this machine."""
-
-
-class InstabilityError(FloatingPointError):
-    """The state went non-finite. The Simulation is left at the last good state (the step before),
-    and the message names the step, the particle and the likely cause."""
-
-    def __init__(self, message, step, time, particle, cause):
-        super().__init__(message)
-        self.step, self.time, self.particle, self.cause = step, time, particle, cause
 
 
 def resolve_arch(arch: str) -> str:
@@ -100,18 +86,6 @@ def cpu_threads() -> int:
     return _runtime["threads"]
 
 
-def _uniform_constants(b, contact) -> tuple:
-    """Pair constants (E*, R*, dashpot mass, K_s/K_n; particle pairs and walls) when every particle
-    has the same radius, mass and material, as in the paper's scenes; else ()."""
-    if b.n == 0 or any(np.ptp(a) != 0 for a in (b.radius, b.mass, b.compliance, b.shear_ratio)):
-        return ()
-    R, m, comp, sr = float(b.radius[0]), float(b.mass[0]), float(b.compliance[0]), float(b.shear_ratio[0])
-    ratio = contact.shear_ratio if contact.shear_ratio is not None else sr
-    m_d = m / 2 if contact.reduced_mass else m  # the pair's (see kernels.damping_mass)
-    return (("rsum", 2 * R), ("E_star", 1 / (2 * comp)), ("R_star", R / 2), ("m_d", m_d), ("ratio", ratio),
-            ("E_wall", 1 / comp), ("R", R), ("m", m), ("ratio_wall", ratio))
-
-
 def _energy_budget(scene, b, cfg) -> tuple:
     """The terms of `Simulation.kinetic_energy_bound`: (initial kinetic energy J, sum m |g| N,
     the domain's diagonal m, the largest initial speed m/s, |g| m/s^2, the elastic energy J of 3
@@ -129,31 +103,10 @@ def _energy_budget(scene, b, cfg) -> tuple:
     return ke0, float(np.sum(b.mass)) * g, math.hypot(x1 - x0, y1 - y0), v0, g, 3.0 * b.n * u
 
 
-def _to_half_lists(a: dict) -> dict:
-    """Neighbour slots of a checkpoint written by taichidem 0.1's parallel path (full lists, each
-    pair in both rows) as half lists (each pair once, in its lower index's row), keeping every
-    contact's history: drop the entries j < i."""
-    out = dict(a)
-    names = ["nb_j"] + [k for k in ("c_touch", "c_en", "c_fn", "c_es", "c_fs") if k in a]
-    n = len(a["nb_count"])
-    for nm in names:
-        out[nm] = np.zeros_like(a[nm]) if nm != "nb_j" else np.full_like(a[nm], -2)
-    count = np.zeros(n, dtype=a["nb_count"].dtype)
-    for i in range(n):
-        for k in range(a["nb_count"][i]):
-            j = int(a["nb_j"][i, k])
-            if j < 0 or j > i:
-                for nm in names:
-                    out[nm][i, count[i]] = a[nm][i, k]
-                count[i] += 1
-    out["nb_count"] = count
-    return out
-
-
 class Simulation:
     def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12,
                  kernel_path: str | None = None):
-        """kernel_path: the kernel path, one of PATHS (kernels.py); None chooses: on the CPU "team" from
+        """kernel_path: the kernel path, one of PATHS (engine.paths); None chooses: on the CPU "team" from
         TEAM_FROM particles when Taichi has two threads or more, else "serial"; elsewhere "parallel".
         All give bit-identical results."""
         self.scene = scene
@@ -173,38 +126,7 @@ class Simulation:
         self.steps = 0
         self.regrows = 0
         self.step_wall_s = 0.0  # wall time spent in step()
-        fx, c = scene.effects, scene.contact
-        n = b.n
-        rmax = float(b.radius.max())
-        skin = SKIN * float(b.radius.min())
-        cell = (2.0 * rmax + skin) * 1.0001  # the largest list distance: neighbours are in the 9 cells around
-        (x0, y0), (x1, y1) = scene.domain.min, scene.domain.max
-        grid_shape = (max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell)))
-        if grid_shape[0] * grid_shape[1] > MAX_CELLS:
-            from .scene import SceneError
-
-            raise SceneError(scene.source, "[domain]", f"needs {grid_shape[0] * grid_shape[1]:.3g} grid cells of "
-                             f"{cell:.3g} m (2 x the largest radius + skin), more than {MAX_CELLS:.0e}",
-                             "shrink the domain to where the particles go")
-        use_bonds = fx.bonds and len(b.bonds) > 0
-        damping = c.damping if fx.damping else "none"
-        bond_ratio = next(r for r in (scene.bonds.shear_ratio, c.shear_ratio, float(b.shear_ratio.mean()))
-                          if r is not None)
-        self.config = Config(
-            n=n, slots=slots, n_walls=len(b.wall_names),
-            bond_slots=int(np.bincount(b.bonds.ravel(), minlength=n).max()) if use_bonds else 0,
-            grid_origin=(x0, y0), cell_size=cell, grid_shape=grid_shape, skin=skin, real=self.precision,
-            normal=c.normal, damping=damping, reduced_mass=c.reduced_mass,
-            beta=restitution_beta(c.normal, c.restitution) if damping == "restitution" else 0.0,
-            mu=c.friction, k_linear=float(c.stiffness or 0.0),
-            shear_ratio=-1.0 if c.shear_ratio is None else c.shear_ratio,  # < 0: Mindlin per particle
-            gravity=tuple(scene.simulation.gravity) if fx.gravity else (0.0, 0.0),
-            friction=fx.friction and (c.friction > 0 or bool(np.any(b.wall_friction > 0))), rotation=fx.rotation,
-            integrator=scene.simulation.integrator,
-            bond_kn=builder.default_bond_stiffness(scene, b) if use_bonds else 0.0, bond_shear_ratio=bond_ratio,
-            bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0,
-            serial=path == "serial", team=cpu_threads() if path == "team" else 0,
-            uniform=_uniform_constants(b, c), max_overlap=c.max_overlap)
+        self.config = model.resolve(scene, b, self.precision, slots, path, cpu_threads())
         self._energy = _energy_budget(scene, b, self.config)
         self._allocate(self.config)
         self._upload_bodies()
@@ -246,20 +168,20 @@ class Simulation:
             k = min(CHUNK_STEPS, n - done)
             self.fields.backup()
             self._launch(k, dt)
-            flags = self.fields.read(["overflow", "bad", "deep"] + (["team_failed"] if self.config.team else []))
-            if int(flags.get("team_failed", [0])[0]):  # the team's threads did not all run: redo per step
+            error = int(self.fields.read(["error"])["error"][0])  # the guards' bitmask (engine.layout)
+            if error & layout.TEAM_FAILED:  # the team's threads did not all run: redo per step
                 self.fields.restore()  # (the discarded chunk's flags are garbage too: reset them)
-                self.fields.write({"team_failed": np.zeros(1), "overflow": np.zeros(1), **self._clear_flags()})
+                self.fields.write(self._clear_flags())
                 self.path = "parallel"
                 warnings.warn(f"{self.scene.name}: the CPU threads of the team kernel did not all start "
                               f"(another program busy on the cores?); continuing with one launch per step")
                 continue
-            need = int(flags["overflow"][0])
-            if need > self.config.slots:
+            if error & layout.OVERFLOW:  # some list was longer than its slots
+                need = int(self.fields.read(["overflow"])["overflow"][0])
                 self.fields.restore()
                 self._regrow(max(2 * self.config.slots, need + 2))
                 continue  # redo this chunk with room for every neighbour
-            if min(int(flags["bad"][0]), int(flags["deep"][0])) < self.config.n:
+            if error & (layout.UNSTABLE | layout.TOO_DEEP):
                 self.fields.restore()
                 self.fields.write(self._clear_flags())
                 self.step_wall_s += _time.perf_counter() - t0
@@ -271,7 +193,9 @@ class Simulation:
         self.step_wall_s += _time.perf_counter() - t0
 
     def _clear_flags(self) -> dict:
-        return {"bad": np.full(1, self.config.n), "deep": np.full(1, self.config.n)}
+        """The guards' flags as before any step: no error, no particle named, no list too long."""
+        n = self.config.n
+        return {"error": np.zeros(1), "overflow": np.zeros(1), "bad": np.full(1, n), "deep": np.full(1, n)}
 
     def kinetic_energy_bound(self, time: float) -> float:
         """J: more kinetic energy than any one particle can hold at `time` s without energy being
@@ -373,8 +297,7 @@ class Simulation:
         snap = self.fields.to_numpy()
         self.fields.destroy()
         self._allocate(dataclasses.replace(self.config, slots=slots))
-        snap["overflow"] = np.zeros(1, dtype=np.int32)
-        snap["rebuild"] = np.ones(1, dtype=np.int32)
+        snap.update(self._clear_flags(), rebuild=np.ones(1, dtype=np.int32))
         self.fields.write(snap)
         self.regrows += 1
 
@@ -406,38 +329,48 @@ class Simulation:
     def contacts(self) -> dict:
         """Every contact and bond once: i, j (a wall is j = -1 - wall_index), overlap (m),
         normal_force (N, compression positive; a bond's may be negative: tension), shear_force (N),
-        bonded (bool)."""
+        bonded (bool), and each history field the physics declares (physics.contact.history,
+        physics.bond.history) by its name: c_en, c_es for contacts, b_es, b_em for bonds (NaN on
+        the rows of the other kind)."""
         cfg = self.config
-        f = self._read(["x", "nb_count", "nb_j", "c_touch", "c_fn"] + (["c_fs"] if cfg.friction else []) +
-                       (["b_count", "b_j", "b_fn", "b_fs", "b_length"] if cfg.bonds else []))
-        x = f["x"]
-        R = self.bodies.radius
+        c_hist = [h.name for h in contact.history(cfg)]
+        b_hist = [h.name for h in bond.history(cfg)] if cfg.bonds else []
+        f = self._read(["x", "nb_count", "nb_j", "c_touch"] + c_hist + (["b_count", "b_j", "b_length"] + b_hist
+                                                                        if cfg.bonds else []))
+        x, R = f["x"], self.bodies.radius
         live = np.arange(cfg.slots)[None, :] < f["nb_count"][:, None]
         rows, cols = np.nonzero((f["c_touch"] != 0) & live)
         j = f["nb_j"][rows, cols]
-        fn = f["c_fn"][rows, cols]
-        fs = f["c_fs"][rows, cols] if cfg.friction else np.zeros_like(fn)
-        keep = (j > rows) | (j < 0)
-        i, j, fn, fs = rows[keep], j[keep], fn[keep], fs[keep]
+        keep = (j > rows) | (j < 0)  # each pair once (a half list holds a few j < i after a write)
+        i, j, cols = rows[keep], j[keep], cols[keep]
         overlap = np.empty(len(i))
         pp = j >= 0
         overlap[pp] = R[i[pp]] + R[j[pp]] - np.linalg.norm(x[j[pp]] - x[i[pp]], axis=1)
         w = -1 - j[~pp]
         wp, wn = self.bodies.wall_point, self.bodies.wall_normal
         overlap[~pp] = R[i[~pp]] - np.einsum("ij,ij->i", x[i[~pp]] - wp[w], wn[w]) if len(w) else 0.0
-        bonded = np.zeros(len(i), dtype=bool)
+        hist = {nm: f[nm][i, cols] for nm in c_hist}
+        out = {"i": i, "j": j, "overlap": overlap, "bonded": np.zeros(len(i), dtype=bool)}
         if cfg.bonds:
             br, bcol = np.nonzero(np.arange(cfg.bond_slots)[None, :] < f["b_count"][:, None])
             bj = f["b_j"][br, bcol]
-            keep = bj > br
+            keep = bj > br  # each member lists the bond: once, by the lower index
             br, bcol, bj = br[keep], bcol[keep], bj[keep]
-            bfn, bfs, blen = f["b_fn"][br, bcol], f["b_fs"][br, bcol], f["b_length"][br, bcol]
-            bov = blen - np.linalg.norm(x[bj] - x[br], axis=1)
-            i = np.concatenate([i, br]); j = np.concatenate([j, bj]); fn = np.concatenate([fn, bfn])
-            fs = np.concatenate([fs, bfs]); overlap = np.concatenate([overlap, bov])
-            bonded = np.concatenate([bonded, np.ones(len(br), dtype=bool)])
-        return {"i": i.astype(np.int64), "j": j.astype(np.int64), "overlap": overlap, "normal_force": fn,
-                "shear_force": fs, "bonded": bonded}
+            nb, nc = len(br), len(i)
+            hist = {nm: np.concatenate([v, np.full(nb, np.nan)]) for nm, v in hist.items()}
+            hist.update({nm: np.concatenate([np.full(nc, np.nan), f[nm][br, bcol]]) for nm in b_hist})
+            out = {"i": np.concatenate([i, br]), "j": np.concatenate([j, bj]),
+                   "overlap": np.concatenate([overlap, f["b_length"][br, bcol] - np.linalg.norm(x[bj] - x[br], axis=1)]),
+                   "bonded": np.concatenate([out["bonded"], np.ones(nb, dtype=bool)])}
+        bonded = out["bonded"]
+        fn, fs = np.zeros(len(bonded)), np.zeros(len(bonded))
+        fn[~bonded], fn[bonded] = hist["c_fn"][~bonded], hist.get("b_fn", fn)[bonded]
+        if cfg.friction:
+            fs[~bonded] = hist["c_fs"][~bonded]
+        if cfg.bonds:
+            fs[bonded] = hist["b_fs"][bonded]
+        return {**out, "i": out["i"].astype(np.int64), "j": out["j"].astype(np.int64), "normal_force": fn,
+                "shear_force": fs, **{nm: v for nm, v in hist.items() if nm not in ("c_fn", "c_fs", "b_fn", "b_fs")}}
 
     def _read(self, names) -> dict:
         """Fields as float64 (ints stay ints) numpy arrays."""
@@ -456,7 +389,7 @@ class Simulation:
         arrays = {f"field_{k}": v for k, v in self.fields.to_numpy().items()}
         meta = {"scene": self.scene.raw, "scene_name": self.scene.name, "source": self.scene.source,
                 "time": self.time, "steps": self.steps, "dt": self.dt, "precision": self.precision,
-                "slots": self.config.slots, "half_lists": True, "extra": extra or {}}
+                "slots": self.config.slots, "extra": extra or {}}
         tmp = path.with_name(f".{path.name}.tmp")  # the name protocol.run_files knows
         try:
             with open(tmp, "wb") as fh:  # a file object: numpy adds no .npz to the name
@@ -474,8 +407,6 @@ class Simulation:
         the file and what is wrong; nothing is half loaded."""
         import zipfile
         import zlib
-
-        from .scene import SceneError
 
         src = str(path)
 
@@ -502,8 +433,6 @@ class Simulation:
         scene = Scene.from_dict(meta["scene"], name=meta["scene_name"], source=meta["source"])
         sim = cls(scene, arch=arch, precision=meta["precision"], slots=meta["slots"], kernel_path=kernel_path)
         try:
-            if not meta.get("half_lists", False):  # written by 0.1's parallel path (full lists)
-                arrays = _to_half_lists(arrays)
             arrays = sim._checked_state(arrays)
         except (KeyError, IndexError, TypeError, ValueError) as e:
             sim.fields.destroy()
@@ -517,19 +446,19 @@ class Simulation:
         """The arrays of a checkpoint, checked against this Simulation's layout (every state field,
         its shape, finite values, indices in range); the run's flags are not loaded but reset.
         Raises ValueError naming the first problem."""
-        cfg, layout = self.config, self.fields.layout
+        cfg, fields = self.config, self.fields.layout
         n, W = cfg.n, cfg.n_walls
-        flags = ("bad", "deep", "overflow", "team_failed", "in_stale", "barrier_arrivals")
+        flags = {fd.name for fd in self.fields.table if fd.role in ("flag", "scratch")}
         out = {}
         for nm in self.fields.state_names + ["w_on"]:
-            if nm in flags or nm not in layout:
+            if nm in flags or nm not in fields:
                 continue
             if nm not in arrays:
                 raise ValueError(f"the field {nm!r} is missing")
         for nm, a in arrays.items():
-            if nm not in layout or nm in flags:
+            if nm not in fields or nm in flags:
                 continue
-            dtype, shape = layout[nm]
+            dtype, shape = fields[nm]
             if a.shape != shape or a.dtype.kind not in "fiub":
                 raise ValueError(f"the field {nm!r} has shape {a.shape} ({a.dtype}), not {shape}")
             if a.dtype.kind == "f" and not np.isfinite(a).all():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import taichidem as td
-from taichidem.laws import restitution_beta
+from taichidem.physics.damping import restitution_beta
 
 from conftest import R, e_star_pair, mass, mindlin, rtol, scene
 

@@ -245,7 +245,7 @@ def test_team_whose_threads_never_meet_falls_back_to_one_launch_per_step():
     pair's force, the flags) must not leak into the redo."""
     import dataclasses
 
-    from taichidem.kernels import make_kernels
+    from taichidem.engine import make_kernels
     from taichidem.simulation import cpu_threads
 
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
@@ -281,6 +281,23 @@ def test_parallel_path_on_vulkan_matches_the_cpu(vulkan, precision):
         assert np.abs(runs["cpu"] - runs["vulkan"]).max() < 1e-9
 
 
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_no_field_overwrites_another_on_vulkan(vulkan, precision):
+    """Writing any field leaves every other unchanged (Taichi's Vulkan backend lets an 8-byte
+    field overlap the last 4-byte element when their count is odd; engine.fields pads it): an odd
+    number of particles and of walls, on the GPU path and back on the CPU."""
+    sc = pour_scene(precision=precision, count=41)
+    for arch in ("vulkan", "cpu"):
+        sim = td.Simulation(sc, arch=arch)
+        for name in sim.fields.names:
+            before = sim.fields.to_numpy()
+            dtype, shape = sim.fields.layout[name]
+            sim.fields.write({name: np.full(shape, 7 if dtype == np.int32 else 0.123456789)})
+            after = sim.fields.to_numpy()
+            assert [k for k in after if k != name and not np.array_equal(before[k], after[k])] == [], name
+            sim.fields.write({name: before[name]})
+
+
 def test_checkpoint_moves_between_kernel_paths(tmp_path):
     """A checkpoint of the serial path continues on the team and parallel paths and back, bit-identically."""
     sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
@@ -298,40 +315,6 @@ def test_checkpoint_moves_between_kernel_paths(tmp_path):
         sim.step(2000)
     for sim in (b, c, d):
         assert np.array_equal(a.state()["x"], sim.state()["x"])
-
-
-def test_checkpoint_with_full_lists_loads_as_half_lists(tmp_path):
-    """A checkpoint of taichidem 0.1's parallel path (each pair in both rows) loads into today's
-    half lists with every contact's history, and continues bit-identically."""
-    import json
-
-    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
-    a = td.Simulation(sc)
-    a.step(3000)
-    a.save(tmp_path / "half.npz")
-    with np.load(tmp_path / "half.npz") as z:
-        meta = json.loads(str(z["meta"]))
-        f = {k[len("field_"):]: z[k].copy() for k in z.files if k.startswith("field_")}
-    names = [k for k in ("nb_j", "c_touch", "c_en", "c_fn", "c_es", "c_fs") if k in f]
-    S = f["nb_j"].shape[1]
-    for i in range(len(f["nb_count"])):  # mirror every pair into its partner's row, in front
-        for k in range(f["nb_count"][i]):
-            j = int(f["nb_j"][i, k])
-            if j > i:
-                row = {nm: f[nm][j, :f["nb_count"][j]].copy() for nm in names}
-                for nm in names:
-                    f[nm][j, 0] = i if nm == "nb_j" else f[nm][i, k]
-                    f[nm][j, 1:f["nb_count"][j] + 1] = row[nm]
-                f["nb_count"][j] += 1
-                assert f["nb_count"][j] <= S
-    meta["half_lists"] = False
-    np.savez(tmp_path / "full.npz", meta=np.array(json.dumps(meta)), **{f"field_{k}": v for k, v in f.items()})
-    b = td.Simulation.load(tmp_path / "full.npz")
-    c0, c1 = a.contacts(), b.contacts()
-    assert sorted(zip(c0["i"], c0["j"], c0["normal_force"])) == sorted(zip(c1["i"], c1["j"], c1["normal_force"]))
-    a.step(2000)
-    b.step(2000)
-    assert np.array_equal(a.state()["x"], b.state()["x"])
 
 
 @pytest.mark.parametrize("path", ["serial", "team", "parallel"])

@@ -1,4 +1,4 @@
-"""Friction and rotation: the Coulomb slider (laws.coulomb) on its own, contact by contact in a
+"""Friction and rotation: the Coulomb slider (tangential.coulomb) on its own, contact by contact in a
 pour, and what it does to whole motions (sliding, rolling, spinning, a settled pile); the pair
 constants of unequal particles; bond springs; the rebound of restitution damping.
 
@@ -6,7 +6,7 @@ The slider: with the trial force e_s + d_s over the limit mu f_n, the contact sl
 f_s = sign(e_s + d_s) mu f_n and the spring clipped to the limit. Capping with the sign of the
 spring alone (taichidem before f6ec8c7) let a contact whose slip reverses against a loaded spring
 slide with friction pointing along the slip: friction created energy and spun particles up in a
-settled pile. Sign conventions (laws.py): n from i to j, t = (-n_y, n_x), the force on i is
+settled pile. Sign conventions (taichidem/physics): n from i to j, t = (-n_y, n_x), the force on i is
 -f_n n - f_s t, its moment -R_i f_s; on a floor (normal +y) n = (0, -1), so t = (1, 0) and the
 slip is du_s = (v_x + R omega) dt.
 """
@@ -19,7 +19,8 @@ import taichi as ti
 from hypothesis import given, settings, strategies as st
 
 import taichidem as td
-from taichidem import builder, laws
+from taichidem import builder
+from taichidem.physics import tangential
 from taichidem.scene import load_scene
 from taichidem.simulation import init_taichi
 
@@ -82,7 +83,7 @@ def floor_contact(sim):
 
 
 # ------------------------------------------------------------------------------------------
-# The slider itself (laws.coulomb in a small kernel)
+# The slider itself (tangential.coulomb in a small kernel)
 # ------------------------------------------------------------------------------------------
 
 @ti.kernel
@@ -90,13 +91,13 @@ def _coulomb(e: ti.types.ndarray(dtype=ti.f64, ndim=1), d: ti.types.ndarray(dtyp
              mu: ti.types.ndarray(dtype=ti.f64, ndim=1), fn: ti.types.ndarray(dtype=ti.f64, ndim=1),
              out: ti.types.ndarray(dtype=ti.f64, ndim=2)):
     for k in range(e.shape[0]):
-        r = laws.coulomb(e[k], d[k], mu[k], fn[k])
+        r = tangential.coulomb(e[k], d[k], mu[k], fn[k])
         out[k, 0] = r[0]
         out[k, 1] = r[1]
 
 
 def coulomb(e, d, mu, fn):
-    """laws.coulomb on arrays (f64): returns (f_s, e_s after)."""
+    """tangential.coulomb on arrays (f64): returns (f_s, e_s after)."""
     init_taichi("cpu", "f64")
     shape = np.shape(e)
     args = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), shape)) for a in (e, d, mu, fn)]
@@ -164,7 +165,7 @@ def test_a_block_sliding_on_the_floor_that_is_reversed_slides_back_against_its_s
 # ------------------------------------------------------------------------------------------
 
 def slider_energy_excess(e_old, du, K, eta, dt, mu, fn):
-    """Per contact, through laws.coulomb with the trial spring e_old + K du and the dashpot
+    """Per contact, through tangential.coulomb with the trial spring e_old + K du and the dashpot
     eta du / dt (Euler: the dashpot sees du / dt): the excess W + (e_new^2 - e_old^2) / (2 K) (J),
     W = -f_s du the shear force's work on the relative motion; the scale of its terms (for the
     rounding); f_s and e_new."""

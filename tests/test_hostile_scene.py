@@ -366,12 +366,6 @@ def test_field_bytes_is_the_fields_layout(path, precision, variant):
     assert builder.memory_estimate(sc, sim.bodies)["fields"] >= sim.fields.nbytes
 
 
-def test_grid_constants_are_the_simulations():
-    from taichidem import simulation
-
-    assert (builder.GRID_SKIN, builder.GRID_MAX_CELLS) == (simulation.SKIN, simulation.MAX_CELLS)
-
-
 def test_a_scene_larger_than_memory_is_refused_before_it_is_built(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(builder, "memory_available", lambda: 50_000_000)  # 50 MB
 

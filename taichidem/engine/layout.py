@@ -1,0 +1,100 @@
+"""The engine's fields as a declarative table (no Taichi here, so the model can size a run before
+building it: `field_bytes`). Each field has a role:
+
+  state    a step changes it; saved by the device-side backup a chunk is redone from
+  model    fixed model data (or changed only between steps: a wall removed)
+  flag     one-element flags and counters the host reads between chunks
+  scratch  per-step work space and the cell grid; never travels to numpy
+
+and a shape: "n" (per particle), "ns" (per neighbour slot), "nb" (per bond slot), "w" (per wall),
+"cells" (per grid cell) or "one". Contact and bond history are the physics modules' declarations
+(`physics.contact.history`, `physics.bond.history`): the engine does not name them itself.
+"""
+from collections import namedtuple
+
+from ..physics import bond, contact
+
+Field = namedtuple("Field", "name kind shape role vec", defaults=(False,))  # kind: "real" | "f64" | "i32"
+
+# the error bitmask (field `error`): which guard stopped a chunk; details in overflow, bad, deep
+OVERFLOW, UNSTABLE, TOO_DEEP, TEAM_FAILED = 1, 2, 4, 8
+
+
+def fields(cfg) -> list:
+    """The fields a Config needs, in allocation order."""
+    two_pass = not cfg.serial
+    F = [
+        # Positions and rotation angles are float64 whatever the precision: at the paper's dt a step
+        # moves a particle by about one f32 ulp of a position of 0.3 m (3e-8 m), so f32 positions
+        # would round most of each step's motion away (slow particles would not move at all).
+        # Relative vectors are formed in f64 and then cast, so contact geometry keeps its digits.
+        Field("x", "f64", "n", "state", True), Field("x_ref", "f64", "n", "state", True),
+        Field("phi", "f64", "n", "state"), Field("v", "real", "n", "state", True), Field("omega", "real", "n", "state"),
+    ]
+    F += [Field(nm, "real", "n", "model") for nm in ("radius", "inv_mass", "mass", "inv_inertia", "inertia",
+                                                      "compliance", "shear_ratio")]
+    if cfg.serial:  # the next state, while later rows still read this one (double buffer)
+        F += [Field("x_new", "f64", "n", "scratch", True), Field("phi_new", "f64", "n", "scratch"),
+              Field("v_new", "real", "n", "scratch", True), Field("omega_new", "real", "n", "scratch")]
+    F.append(Field("cluster", "i32", "n", "model"))
+    if cfg.serial:  # the partners' shares, added by the lower-index owners as they go
+        F += [Field("pair_force", "real", "n", "scratch", True), Field("pair_moment", "real", "n", "scratch")]
+    else:  # two passes: each row's own sum, then the partners' shares gathered
+        F += [Field("own_force", "real", "n", "scratch", True), Field("own_moment", "real", "n", "scratch")]
+    if cfg.integrator == "verlet":  # a and alpha of the previous step, for the predictor
+        F += [Field("acc", "real", "n", "state", True), Field("alpha", "real", "n", "state")]
+    F += [Field("cell_count", "i32", "cells", "scratch"), Field("cell_start", "i32", "cells", "scratch"),
+          Field("particle_cell", "i32", "n", "scratch"), Field("cell_particles", "i32", "n", "scratch")]
+    # neighbour slots: partner j (>= 0 a particle, -1 - w a wall), whether it touches now, and the
+    # contact's history as the physics declares it
+    F += [Field("nb_count", "i32", "n", "state"), Field("nb_j", "i32", "ns", "state"),
+          Field("c_touch", "i32", "ns", "state")]
+    F += [Field(h.name, "real", "ns", "state") for h in contact.history(cfg)]
+    if two_pass:  # each listed pair's force and moment on its partner, and who owns i's other pairs
+        F += [Field("c_f", "real", "ns", "scratch", True)]
+        if contact.pair_moments(cfg):
+            F.append(Field("c_m", "real", "ns", "scratch"))
+        F += [Field("in_count", "i32", "n", "scratch"), Field("in_owner", "i32", "ns", "scratch"),
+              Field("in_slot", "i32", "ns", "scratch"),
+              Field("in_stale", "i32", "one", "scratch"),  # the state was written or restored: relist
+              Field("barrier_arrivals", "i32", "one", "scratch")]  # the team's barrier counter
+    if cfg.bonds:  # only when a scene has clusters and bonds are on
+        F += [Field("b_count", "i32", "n", "model"), Field("b_j", "i32", "nb", "model"),
+              Field("b_length", "real", "nb", "model")]
+        F += [Field(h.name, "real", "nb", "state") for h in bond.history(cfg)]
+    F += [Field("w_point", "f64", "w", "model", True), Field("w_normal", "real", "w", "model", True),
+          Field("w_on", "i32", "w", "model"), Field("w_mu", "real", "w", "model")]  # a wall's own friction
+    F += [Field("rebuild", "i32", "one", "state"),  # rebuild the lists next step
+          Field("moved_far", "i32", "one", "state"),  # some particle moved over skin/2 since the last rebuild
+          Field("list_builds", "i32", "one", "state"),  # rebuilds so far (LAMMPS's "Neighbor list builds")
+          Field("error", "i32", "one", "flag"),  # the bitmask: OVERFLOW | UNSTABLE | TOO_DEEP | TEAM_FAILED
+          Field("overflow", "i32", "one", "flag"),  # the longest list seen (> slots: regrow)
+          Field("bad", "i32", "one", "flag"),  # the lowest particle non-finite or too fast (n: none)
+          Field("deep", "i32", "one", "flag"),  # the lowest particle with an overlap over max_overlap x R*
+          Field("ke_max", "real", "one", "scratch")]  # J, Simulation.kinetic_energy_bound, set per chunk
+    return F
+
+
+def shape(field: Field, cfg) -> tuple:
+    n, walls = cfg.n, max(cfg.n_walls, 1)
+    return {"n": (n,), "ns": (n, cfg.slots), "nb": (n, cfg.bond_slots), "w": (walls,),
+            "cells": (cfg.grid_shape[0] * cfg.grid_shape[1],), "one": (1,)}[field.shape]
+
+
+def width(field: Field, cfg) -> int:
+    """Bytes of one element's component: 8 (float64) or 4 (float32, int32)."""
+    return 8 if field.kind == "f64" or (field.kind == "real" and cfg.real == "f64") else 4
+
+
+def nbytes(field: Field, cfg) -> int:
+    """Bytes of one field (twice for a state field: its backup)."""
+    size = 1
+    for d in shape(field, cfg):
+        size *= d
+    return size * (2 if field.vec else 1) * width(field, cfg) * (2 if field.role == "state" else 1)
+
+
+def field_bytes(cfg) -> int:
+    """Bytes of all the fields of a Config (or of anything with its attributes), without allocating."""
+    total = sum(nbytes(fd, cfg) for fd in fields(cfg))
+    return total + (4 if total % 8 else 0)  # fields.Fields pads to an even count of 4-byte elements

@@ -1,0 +1,89 @@
+"""The model: what the kernels are compiled for. `Config` is the frozen, compile-time description
+of one simulation, and `resolve` is the one place where every derived constant is made from the
+scene and its built bodies (numpy only; nothing Taichi here): the grid, the dashpot factors, the
+bond stiffnesses, the pair constants of a scene of identical particles. The engine compiles a
+Config; the physics laws read their parameters from it as `ti.static` values.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import builder
+from .physics.damping import restitution_beta, stiffness_factor
+
+
+@dataclass(frozen=True)
+class Config:
+    n: int  # particles
+    slots: int  # neighbour (and contact history) slots per particle
+    bond_slots: int  # bond slots per particle (0: no bond fields at all)
+    n_walls: int
+    grid_origin: tuple  # m
+    cell_size: float  # m, >= the largest list distance 2 R_max + skin
+    grid_shape: tuple  # cells in x, y
+    skin: float  # m
+    real: str  # "f32" | "f64"
+    normal: str  # "paper" | "hertz" | "linear"
+    damping: str  # "critical" | "restitution" | "none" (effects.damping false -> "none")
+    reduced_mass: bool  # dashpot mass: reduced m_i m_j/(m_i+m_j), else 2 m_i m_j/(m_i+m_j)
+    beta: float  # restitution dashpot factor
+    mu: float  # particle-particle friction coefficient (each wall has its own)
+    k_linear: float  # N/m, the linear law's stiffness
+    shear_ratio: float  # K_s / K_n; < 0: per particle (Mindlin from the material)
+    gravity: tuple  # m/s^2, (0, 0) when off
+    friction: bool
+    rotation: bool
+    integrator: str  # "euler" | "verlet"
+    bond_kn: float = 0.0  # N/m
+    bond_shear_ratio: float = 0.0
+    bond_rot_ratio: float = 0.0
+    serial: bool = True  # the serial path (one thread); else the two-pass fields (team or parallel path)
+    team: int = 0  # the two-pass fields: CPU threads of the team path (0: the parallel path, one launch per step)
+    uniform: tuple = ()  # (name, value) pairs of the pair constants when all particles are alike
+    max_overlap: float = 1.0  # overlap / R* at which a contact stops the run
+    damp_stiffness_factor: float = 1.0  # the fraction of K_n a contact's dashpot sees (damping.stiffness_factor)
+
+    @property
+    def bonds(self) -> bool:
+        return self.bond_slots > 0
+
+
+def uniform_constants(b, contact) -> tuple:
+    """Pair constants (E*, R*, dashpot mass, K_s/K_n; particle pairs and walls) when every particle
+    has the same radius, mass and material, as in the paper's scenes; else ()."""
+    if b.n == 0 or any(np.ptp(a) != 0 for a in (b.radius, b.mass, b.compliance, b.shear_ratio)):
+        return ()
+    R, m, comp, sr = float(b.radius[0]), float(b.mass[0]), float(b.compliance[0]), float(b.shear_ratio[0])
+    ratio = contact.shear_ratio if contact.shear_ratio is not None else sr
+    m_d = m / 2 if contact.reduced_mass else m  # the pair's (physics.damping.damping_mass)
+    return (("rsum", 2 * R), ("E_star", 1 / (2 * comp)), ("R_star", R / 2), ("m_d", m_d), ("ratio", ratio),
+            ("E_wall", 1 / comp), ("R", R), ("m", m), ("ratio_wall", ratio))
+
+
+def resolve(scene, b, precision: str, slots: int, path: str, threads: int) -> Config:
+    """The Config of a scene's bodies `b` (builder.Bodies) on a kernel path ("serial", "team" with
+    `threads` CPU threads, or "parallel"). Refuses (SceneError) a domain with too many grid cells."""
+    builder.check_grid(scene, b)
+    fx, c = scene.effects, scene.contact
+    skin, cell, (nx, ny) = builder.grid(scene, float(b.radius.min()), float(b.radius.max()))
+    use_bonds = fx.bonds and len(b.bonds) > 0
+    damping = c.damping if fx.damping else "none"
+    bond_ratio = next(r for r in (scene.bonds.shear_ratio, c.shear_ratio, float(b.shear_ratio.mean())) if r is not None)
+    return Config(
+        n=b.n, slots=slots, n_walls=len(b.wall_names),
+        bond_slots=int(np.bincount(b.bonds.ravel(), minlength=b.n).max()) if use_bonds else 0,
+        grid_origin=tuple(scene.domain.min), cell_size=cell, grid_shape=(int(nx), int(ny)), skin=skin, real=precision,
+        normal=c.normal, damping=damping, reduced_mass=c.reduced_mass,
+        beta=restitution_beta(c.normal, c.restitution) if damping == "restitution" else 0.0,
+        mu=c.friction, k_linear=float(c.stiffness or 0.0),
+        shear_ratio=-1.0 if c.shear_ratio is None else c.shear_ratio,  # < 0: Mindlin per particle
+        gravity=tuple(scene.simulation.gravity) if fx.gravity else (0.0, 0.0),
+        friction=fx.friction and (c.friction > 0 or bool(np.any(b.wall_friction > 0))), rotation=fx.rotation,
+        integrator=scene.simulation.integrator,
+        bond_kn=builder.default_bond_stiffness(scene, b) if use_bonds else 0.0, bond_shear_ratio=bond_ratio,
+        bond_rot_ratio=scene.bonds.rotational_ratio if fx.rotation else 0.0,
+        serial=path == "serial", team=threads if path == "team" else 0,
+        uniform=uniform_constants(b, c), max_overlap=c.max_overlap,
+        damp_stiffness_factor=stiffness_factor(damping, c.normal))

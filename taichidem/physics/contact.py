@@ -1,0 +1,76 @@
+"""An ordinary contact (particle-particle or particle-wall): the normal law, the dashpot and the
+tangential law composed (eqs 2.10-2.21), the pair's constants, and the history the engine keeps.
+"""
+from collections import namedtuple
+
+import taichi as ti
+
+from . import damping, normal, tangential
+
+History = namedtuple("History", "name carried doc")
+
+
+def history(cfg) -> list:
+    """The per-contact history of an ordinary contact, in the neighbour slots (fields of shape
+    (particles, slots)). `carried`: a spring's stretch, which moves with its partner when the lists
+    are rebuilt; the forces are outputs, recomputed every step (zero after a rebuild). Every entry
+    is zeroed when the contact opens. The engine iterates this list to allocate, carry over, reset
+    and report (`Simulation.contacts`)."""
+    h = [History("c_en", True, "elastic normal force e_n, N (normal)"),
+         History("c_fn", False, "normal force f_n, N (compression positive)")]
+    if cfg.friction:
+        h += [History("c_es", True, "elastic shear force e_s, N (tangential)"),
+              History("c_fs", False, "shear force f_s, N")]
+    return h
+
+
+def pair_moments(cfg) -> bool:
+    """Whether the laws put a moment on the partner of a pair (friction: -R_j f_s), which the
+    two-pass paths then keep in the slot (c_m) for the partner to gather."""
+    return bool(cfg.friction)
+
+
+@ti.func
+def ordinary_contact(cfg: ti.template(), overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, E_star, R_star, m_d,
+                     ratio, sqrt_ratio, mu):
+    """Normal and shear force of an ordinary contact (eqs 2.10-2.21).
+    du_n, du_s: relative displacement increments over the step (eqs 2.10-2.11, approach
+    positive); v_n, v_s: the relative velocities the dashpots see; ratio = K_s / K_n.
+    Returns (f_n, f_s, e_n, e_s)."""
+    a = normal.contact_radius(R_star, overlap)
+    K_n = normal.normal_stiffness(cfg.normal, cfg.k_linear, E_star, a)
+    e_n = normal.elastic_normal(cfg.normal, e_n_old, K_n, du_n, E_star, a, overlap)
+    f_n = e_n
+    eta_n = 0.0
+    if ti.static(cfg.damping != "none"):
+        eta_n = damping.dashpot_coefficient(cfg.damping, cfg.beta, m_d, cfg.damp_stiffness_factor * K_n)
+        f_n = e_n + eta_n * v_n
+    f_n = ti.max(f_n, 0.0)  # tension cut-off
+    f_s = 0.0
+    e_s = 0.0
+    if ti.static(cfg.friction):
+        fe = tangential.shear(cfg, e_s_old, du_s, v_s, ratio, sqrt_ratio, K_n, eta_n, mu, f_n)
+        f_s = fe[0]
+        e_s = fe[1]
+    return f_n, f_s, e_n, e_s
+
+
+@ti.func
+def pair_constants(cfg: ti.template(), R_i, R_j, rsum, c_i, c_j, m_i, m_j):
+    """(E*, R*, dashpot mass) of two particles: E* = 1 / (c_i + c_j) with c the compliance
+    (1 - nu^2) / E of each material, R* = R_i R_j / (R_i + R_j) (rsum = R_i + R_j), and the dashpot
+    mass (`damping.damping_mass`)."""
+    return 1.0 / (c_i + c_j), R_i * R_j / rsum, damping.damping_mass(cfg.reduced_mass, m_i, m_j)
+
+
+@ti.func
+def pair_shear_ratio(sr_i, sr_j):
+    """K_s / K_n of two materials, each with its Mindlin ratio 2 (1 - nu) / (2 - nu): the mean."""
+    return 0.5 * (sr_i + sr_j)
+
+
+@ti.func
+def wall_constants(R_i, c_i, m_i):
+    """(E*, R*, dashpot mass) against a wall: rigid (E* = 1 / c_i), flat (R* = R_i) and immovable
+    (the particle's own mass)."""
+    return 1.0 / c_i, R_i, m_i
