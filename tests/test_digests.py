@@ -3,7 +3,7 @@ shape x friction x rotation x integrator x radii x precision x kernel path, reco
 tests/data/digests.npz. A change that keeps the physics keeps every digest; a change that alters
 the physics on purpose re-records them (TAICHIDEM_UPDATE_DIGESTS=1) in a commit that says why.
 
-The default run takes a strength-3 covering subset of the 192 cells (every combination of any
+The three kernel paths must give the same digests, and do. The default run takes a strength-3 covering subset of the 192 cells (every combination of any
 three factors appears), about 20 cells; TAICHIDEM_DIGESTS=all runs all 192. Bitwise equality is
 asserted on the kind of machine the digests were recorded on (CPU architecture and vector
 extensions, Taichi version: the compiled code differs with them); elsewhere the states are
@@ -114,6 +114,16 @@ def test_the_covering_subset_covers_every_three_factors():
         seen = {tuple(c[k] for k in group) for c in chosen}
         assert len(seen) == np.prod([len(FACTORS[k]) for k in group]), group
     assert len(chosen) <= 24
+
+
+def test_the_three_kernel_paths_give_the_same_digests():
+    # what every path must give bit for bit (engine.paths): the recorded digests of each cell agree
+    # across serial, team and parallel, so a path that drifts cannot be recorded unnoticed
+    ref = recorded()
+    for cell in ALL:
+        if cell["path"] == "serial":
+            digests = {str(ref[f"{key({**cell, 'path': p})}/digest"]) for p in FACTORS["path"]}
+            assert len(digests) == 1, key(cell)
 
 
 @pytest.mark.skipif(os.environ.get("TAICHIDEM_UPDATE_DIGESTS") != "1", reason="records the digests")

@@ -25,7 +25,10 @@ def make(cfg, f):
             alpha = 0.0
         v_next = f.v[i] + a * dt
         w_next = f.omega[i] + alpha * dt
-        if ti.static(verlet):
+        if ti.static(verlet and cfg.serial):  # a bonded partner's later row still predicts with a(t - dt)
+            f.acc_new[i] = a
+            f.alpha_new[i] = alpha
+        elif ti.static(verlet):
             f.acc[i] = a
             f.alpha[i] = alpha
         # a non-finite velocity, or a kinetic energy above ke_max (J, more than the whole scene

@@ -43,6 +43,8 @@ def fields(cfg) -> list:
         F += [Field("own_force", "real", "n", "scratch", True), Field("own_moment", "real", "n", "scratch")]
     if cfg.integrator == "verlet":  # a and alpha of the previous step, for the predictor
         F += [Field("acc", "real", "n", "state", True), Field("alpha", "real", "n", "state")]
+        if cfg.serial:  # this step's, while later rows still read the previous one (their bonds)
+            F += [Field("acc_new", "real", "n", "scratch", True), Field("alpha_new", "real", "n", "scratch")]
     F += [Field("cell_count", "i32", "cells", "scratch"), Field("cell_start", "i32", "cells", "scratch"),
           Field("particle_cell", "i32", "n", "scratch"), Field("cell_particles", "i32", "n", "scratch")]
     # neighbour slots: partner j (>= 0 a particle, -1 - w a wall), whether it touches now, and the

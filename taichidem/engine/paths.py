@@ -63,6 +63,9 @@ def make(cfg, f, nb, pairs, integrate):
             f.v[i] = f.v_new[i]
             f.omega[i] = f.omega_new[i]
             f.phi[i] = f.phi_new[i]
+            if ti.static(cfg.integrator == "verlet"):
+                f.acc[i] = f.acc_new[i]
+                f.alpha[i] = f.alpha_new[i]
         update_flags()
 
     @ti.func
