@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import taichidem as td  # noqa: E402
-from taichidem import builder  # noqa: E402
 from speed import box_scene, column_scene  # noqa: E402
+
+import taichidem as td  # noqa: E402
 
 
 def cluster_scene(count: int) -> dict:
@@ -89,7 +89,7 @@ def stepping_rows(count, steps, rounds, tmp):
     rows = []
     for eff in ("friction", "rotation", "damping", "bonds"):
         on, off, ratio = interleaved(lambda: td.Simulation(td.Scene.from_dict(base)),
-                                     lambda: td.Simulation(with_effects(base, **{eff: False})),
+                                     lambda eff=eff: td.Simulation(with_effects(base, **{eff: False})),
                                      lambda s: rate(s, state, steps), rounds)
         rows.append((f"{eff} ({n} particles in {count} clusters)", on, off, ratio))
     # an effect the scene does not use: bonds in a spheres-only scene (the same compiled kernels)

@@ -69,8 +69,8 @@ def main():
     ap.add_argument("--mode", choices=["auto", "serial", "team", "parallel"], default="auto",
                     help="kernel path: by N (auto), or forced")
     args = ap.parse_args()
-    print(f"taichidem {td.__version__}, taichi {__import__('taichi').__version__}, {platform.processor() or platform.machine()},"
-          f" arch={args.arch}, {args.precision}")
+    print(f"taichidem {td.__version__}, taichi {__import__('taichi').__version__},"
+          f" {platform.processor() or platform.machine()}, arch={args.arch}, {args.precision}")
     print(f"{'N':>7} {'mode':>8} {'pour ps/s':>11} {'collapse ps/s':>14} {'contacts/particle':>18}")
     for n in args.sizes:
         scene = td.Scene.from_dict(column_scene(n, args.precision))

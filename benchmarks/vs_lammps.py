@@ -26,7 +26,6 @@ measures can agree.
 """
 import argparse
 import json
-import math
 import os
 import platform
 import re
@@ -39,10 +38,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from speed import column_scene  # noqa: E402
+
 import taichidem as td  # noqa: E402
 from taichidem import builder  # noqa: E402
 from taichidem.export import lammps_deck, read_dump  # noqa: E402
-from speed import column_scene  # noqa: E402
 
 # relative tolerances per (segment, measure); None: reported only
 TOL = {("settle", "height_m"): 0.02, ("settle", "coordination"): 0.10, ("settle", "mean_overlap_m"): 0.10,
@@ -94,12 +94,16 @@ def _taichidem_child(raw, name, settle, collapse, arch):
     sim = td.Simulation(scene, arch=arch)
     n = sim.config.n
     sim.step(1)  # compile (not timed)
-    t = time.perf_counter(); sim.step(settle - 1); t_settle = time.perf_counter() - t
+    t = time.perf_counter()
+    sim.step(settle - 1)
+    t_settle = time.perf_counter() - t
     st = sim.state()
     m1 = measures(st["x"], st["radius"], True)
     sim.remove_walls(["left", "right"])
     sim.step(1)
-    t = time.perf_counter(); sim.step(collapse - 1); t_coll = time.perf_counter() - t
+    t = time.perf_counter()
+    sim.step(collapse - 1)
+    t_coll = time.perf_counter() - t
     st = sim.state()
     m2 = measures(st["x"], st["radius"], False)
     return {"settle_ps_s": n * (settle - 1) / t_settle, "collapse_ps_s": n * (collapse - 1) / t_coll,
@@ -171,20 +175,25 @@ def main():
         for r in range(args.rounds):
             ours = run_taichidem(scene, args.settle_steps, args.collapse_steps, args.arch)
             row = {"taichidem": ours, "lammps": {}}
-            line = f"  round {r + 1}: taichidem ({ours['mode']}) {ours['settle_ps_s']:.3e} / {ours['collapse_ps_s']:.3e}"
+            line = (f"  round {r + 1}: taichidem ({ours['mode']}) {ours['settle_ps_s']:.3e}"
+                    f" / {ours['collapse_ps_s']:.3e}")
             if have_lmp:
                 for k in args.ranks:
-                    lam = run_lammps(scene, args.settle_steps, args.collapse_steps, k, Path(args.out) / f"n{n}_ranks{k}")
+                    lam = run_lammps(scene, args.settle_steps, args.collapse_steps, k,
+                                     Path(args.out) / f"n{n}_ranks{k}")
                     row["lammps"][k] = lam
-                    line += f"; LAMMPS {k} rank{'s' if k > 1 else ''} {lam['settle_ps_s']:.3e} / {lam['collapse_ps_s']:.3e}"
+                    line += (f"; LAMMPS {k} rank{'s' if k > 1 else ''} {lam['settle_ps_s']:.3e}"
+                             f" / {lam['collapse_ps_s']:.3e}")
                     if lam["lost"]:
                         line += f" ({lam['lost']} lost)"
             print(line + "  (settle / collapse ps/s)", flush=True)
             rounds.append(row)
         med = lambda xs: float(np.median(xs))  # noqa: E731
         summary = {"n": n, "dt_s": dt, "rounds": rounds,
-                   "taichidem": {seg: med([r["taichidem"][f"{seg}_ps_s"] for r in rounds]) for seg in ("settle", "collapse")}}
-        print(f"  median  taichidem: settle {summary['taichidem']['settle']:.3e}, collapse {summary['taichidem']['collapse']:.3e} ps/s")
+                   "taichidem": {seg: med([r["taichidem"][f"{seg}_ps_s"] for r in rounds])
+                                 for seg in ("settle", "collapse")}}
+        print(f"  median  taichidem: settle {summary['taichidem']['settle']:.3e},"
+              f" collapse {summary['taichidem']['collapse']:.3e} ps/s")
         if have_lmp:
             summary["lammps"] = {}
             for k in args.ranks:
@@ -196,7 +205,8 @@ def main():
                       f"{lam['collapse']:.3e} ps/s; taichidem / LAMMPS (median of the rounds' ratios): settle "
                       f"{ratio['settle']:.2f}x, collapse {ratio['collapse']:.2f}x")
             ours, ref = rounds[0]["taichidem"], rounds[0]["lammps"][args.ranks[0]]
-            print(f"  cross-check, round 1 (taichidem vs LAMMPS {args.ranks[0]} rank{'s' if args.ranks[0] > 1 else ''}):")
+            print(f"  cross-check, round 1 (taichidem vs LAMMPS {args.ranks[0]}"
+                  f" rank{'s' if args.ranks[0] > 1 else ''}):")
             checks = agree(ours, ref)
             for seg, key, va, vb, rel, tol, ok in checks:
                 lim = f"tol {tol:.0%}" if tol else "reported"

@@ -102,8 +102,13 @@ def build(scene: Scene) -> Bodies:
         else:
             gx, gv, gr, gc, gphi = _pour(g, rng, scene.source, f"generators[{k}]", next_cluster)
         fixed.append(np.full(len(gr), g.lining is not None))
-        xs.append(gx); vs.append(gv); rs.append(gr); clus.append(gc); phis.append(gphi)
-        omegas.append(np.zeros(len(gr))); mats.append(np.full(len(gr), scene.material_index(g.material), np.int32))
+        xs.append(gx)
+        vs.append(gv)
+        rs.append(gr)
+        clus.append(gc)
+        phis.append(gphi)
+        omegas.append(np.zeros(len(gr)))
+        mats.append(np.full(len(gr), scene.material_index(g.material), np.int32))
         origins.append((f"generators[{k}]", origins[-1][2], origins[-1][2] + len(gr)))
         if len(gc) and gc.max() >= 0:
             next_cluster = int(gc.max()) + 1
@@ -351,11 +356,15 @@ def _cluster_draws(rng, count: int, n_shapes: int):
     Lemire's multiply-shift, redrawing when the low 32 bits of u32 n fall below (2^32 - n) mod n
     (u32 = 0 for n = 3 or 5, never for n = 2 or 4): that rare redraw is left to the generator itself.
     Any other generator runs the loop."""
-    u = np.empty((count, 2)); pick = np.zeros(count, dtype=np.int64); theta = np.empty(count)
+    u = np.empty((count, 2))
+    pick = np.zeros(count, dtype=np.int64)
+    theta = np.empty(count)
     bg = rng.bit_generator
     if type(bg) is not np.random.PCG64:
         for k in range(count):
-            u[k] = rng.uniform(-1, 1, 2); pick[k] = rng.integers(n_shapes); theta[k] = rng.uniform(0, _TWO_PI)
+            u[k] = rng.uniform(-1, 1, 2)
+            pick[k] = rng.integers(n_shapes)
+            theta[k] = rng.uniform(0, _TWO_PI)
         return u, pick, theta
     n = np.uint64(n_shapes)
     threshold = np.uint64((2**32 - n_shapes) % n_shapes) if n_shapes > 1 else None
@@ -403,7 +412,9 @@ def _cluster_draws(rng, count: int, n_shapes: int):
             bg.state = state
         k += done
         if done < m:  # the redraw: this iteration by the generator itself
-            u[k] = rng.uniform(-1, 1, 2); pick[k] = rng.integers(n_shapes); theta[k] = rng.uniform(0, _TWO_PI)
+            u[k] = rng.uniform(-1, 1, 2)
+            pick[k] = rng.integers(n_shapes)
+            theta[k] = rng.uniform(0, _TWO_PI)
             k += 1
     return u, pick, theta
 
@@ -726,8 +737,9 @@ def validate(scene: Scene, b: Bodies) -> list:
         # bounds) must be numbers in the run's precision
         if not (float(np.max(b.mass)) * g <= hi and g * run_s * run_s <= hi):
             raise SceneError(src, "[simulation].gravity", f"{_fmt(g)} m/s^2 gives a weight of "
-                             f"{_fmt(float(np.max(b.mass)) * g)} N and a free fall of {_fmt(0.5 * g * run_s * run_s)} m "
-                             f"over the run, not {prec} numbers", "use m/s^2, e.g. [0, -9.81]")
+                             f"{_fmt(float(np.max(b.mass)) * g)} N and a free fall of "
+                             f"{_fmt(0.5 * g * run_s * run_s)} m over the run, not {prec} numbers",
+                             "use m/s^2, e.g. [0, -9.81]")
         if total > MAX_STEPS:
             n = max(range(len(plan)), key=lambda q: plan[q][3])
             raise SceneError(src, f"phases[{n}].duration" if scene.phases else "[simulation].duration",

@@ -85,7 +85,7 @@ def _prepare(args) -> tuple[Scene, builder.Bodies, list]:
     plan = builder.validate(scene, bodies)
     builder.check_memory(scene, bodies)
     critical = builder.critical_dt(scene, bodies)
-    for name, dt, duration, steps, key in plan:
+    for _name, dt, _duration, _steps, key in plan:
         if dt > critical and not args.force:
             a, b = distinct(dt, critical)
             raise SceneError(scene.source, key, f"{a} s is above the critical estimate {b} s",
@@ -256,7 +256,8 @@ def cmd_compare(args) -> int:
         try:
             runs.append(json.loads(path.read_text()))
         except (OSError, ValueError) as e:
-            raise SceneError(str(path), "<file>", f"cannot be read ({e})", "run the scene first: taichidem run SCENE")
+            raise SceneError(str(path), "<file>", f"cannot be read ({e})",
+                             "run the scene first: taichidem run SCENE") from None
         s = runs[-1]
         need = {k for k, _ in COMPARED[:11]}  # those the findings use
         bad = [k for k, fmt in COMPARED if (k in need and not isinstance(s, dict)) or (
@@ -264,7 +265,8 @@ def cmd_compare(args) -> int:
                 not isinstance(s.get(k), int if fmt == "{:d}" else (int, float)) or isinstance(s.get(k), bool)))]
         if bad:
             raise SceneError(str(path), bad[0], "is missing or not a number of the right kind (the summary of an "
-                             "unfinished, older or edited run?)", "run the scene again: taichidem run SCENE --overwrite")
+                             "unfinished, older or edited run?)",
+                             "run the scene again: taichidem run SCENE --overwrite")
     labels = [Path(args.run_a).name, Path(args.run_b).name]
     text, _ = compare_runs(runs[0], runs[1], *labels, b_probe_tension_N=_probe_tension(Path(args.run_b)))
     out = Path(args.out)

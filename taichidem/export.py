@@ -40,9 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from . import builder
+from .builder import SKIN  # the same neighbour skin as taichidem's lists
 from .physics.damping import restitution_beta
 from .scene import Scene
-from .builder import SKIN  # the same neighbour skin as taichidem's lists
 
 LAMMPS_VERSION = "29 Sep 2021 (Debian package lammps 20220106)"
 
@@ -183,7 +183,7 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
               "boundary f f p", "comm_modify vel yes", f"read_data {data.name}",
               f"neighbor {_f(SKIN * float(b.radius.min()))} bin", "neigh_modify delay 0 every 1 check yes",
               "pair_style granular"] + pair_lines
-    for k, m in enumerate(mats):
+    for k, _ in enumerate(mats):
         lines.append(f"group mat{k + 1} type {k + 1}")
     for w, name in enumerate(b.wall_names):
         (px, py), (nx, ny) = b.wall_point[w], b.wall_normal[w]
@@ -193,7 +193,7 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
                  (0.0, 1.0): f"yplane {_f(py)} NULL", (0.0, -1.0): f"yplane NULL {_f(py)}"}.get((float(nx), float(ny)))
         if plane is None:
             lines.append(f"region wall_{name} plane {_f(px)} {_f(py)} 0 {_f(nx)} {_f(ny)} 0 side in")
-        for k, m in enumerate(mats):
+        for k, _ in enumerate(mats):
             style = "wall/gran" if plane else "wall/gran/region"
             lines.append(f"fix wall_{name}_{k + 1} mat{k + 1} {style} granular "
                          f"{wall_coeffs[w, k]} {plane or f'region wall_{name}'}")
@@ -205,7 +205,8 @@ def lammps_deck(scene: Scene, out_dir, bodies: builder.Bodies | None = None, dt:
         ranges = [f"{r[0]}:{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in np.split(ids, cuts)]
         lines += [f"group fixed id {' '.join(ranges)}", "group moving subtract all fixed"]
         moving = "moving"
-    lines.append(f"fix integrate {moving} " + ("nve/sphere" + (" disc" if sim.inertia == "disk" else "") if rot else "nve"))
+    lines.append(f"fix integrate {moving} "
+                 + ("nve/sphere" + (" disc" if sim.inertia == "disk" else "") if rot else "nve"))
     lines.append("fix plane all enforce2d")
     g = sim.gravity if fx.gravity else (0.0, 0.0)
     gmag = math.hypot(*g)

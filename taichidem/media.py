@@ -98,7 +98,8 @@ class Mp4Writer:
         """ffmpeg's first error line (its messages, one line)."""
         self._log.seek(0)
         lines = [ln.strip() for ln in self._log.read().decode(errors="replace").splitlines() if ln.strip()]
-        first = next((ln for ln in lines if "invalid" in ln.lower() or "error" in ln.lower()), lines[0] if lines else "")
+        first = next((ln for ln in lines if "invalid" in ln.lower() or "error" in ln.lower()),
+                     lines[0] if lines else "")
         return " ".join(first.split())[:300]
 
     def _fail(self, why: str = ""):

@@ -19,15 +19,11 @@ stamped on it (Pillow).
 GGUI needs Vulkan; on a machine without a GPU, Mesa's lavapipe (Debian mesa-vulkan-drivers)
 provides it. `RenderError` says how to get it when it is missing.
 
-Frame size: each side at most MAX_SIDE_PX and at most MAX_PIXELS in all (`check_frame_size`).
-Measured on lavapipe (Mesa 22.3, llvmpipe 256 bits): it reports maxImageDimension2D =
-maxFramebufferWidth = maxFramebufferHeight = 16384 but does not enforce it: 1280 x 61440 still draws
-(2.7 GB of memory for one frame), 1280 x 65536 and 256 x 131072 abort in Taichi's create_image
-(exit 134), 256 x 300000 segfaults (exit 139), all with no message; 16384 x 16384 draws in 8.6 GB.
-libx264 refuses a side over 16384 px ("invalid width x height"), so between 16384 and the crash the
-movies came out empty. The bounds: half the Vulkan limit a side, and H.264's largest level (6.2:
-139264 macroblocks of 16 x 16 px, e.g. 8192 x 4352) for the pixel count, what players decode; a
-frame at the bound took 2.4 GB and 14 s to draw and write here.
+Frame size: each side at most MAX_SIDE_PX and at most MAX_PIXELS in all (`check_frame_size`):
+lavapipe states a 16384 px limit it does not enforce (past it, it aborts or crashes with no
+message) and libx264 refuses a side over 16384 px, so the bounds are half the Vulkan limit a side
+and H.264's largest level (6.2: 139264 macroblocks of 16 x 16 px) for the pixel count
+(benchmarks/NOTES.md, "Frame size on lavapipe", has what was measured).
 """
 
 import math
@@ -203,8 +199,8 @@ class Renderer:
         self.canvas = self.window.get_canvas()
         n = b.n
         fb = ti.FieldsBuilder()
-        vec2, vec3 = ti.types.vector(2, ti.f32), ti.types.vector(3, ti.f32)
-        self.center, self.base, self.color = ti.Vector.field(2, ti.f32), ti.Vector.field(3, ti.f32), ti.Vector.field(3, ti.f32)
+        self.center = ti.Vector.field(2, ti.f32)
+        self.base, self.color = ti.Vector.field(3, ti.f32), ti.Vector.field(3, ti.f32)
         self.outer, self.inner = ti.field(ti.f32), ti.field(ti.f32)
         for fld in (self.center, self.base, self.color, self.outer, self.inner):
             fb.dense(ti.i, n).place(fld)

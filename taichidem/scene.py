@@ -411,7 +411,8 @@ class Scene:
             raise SceneError(src, "walls", "two walls share a name", "give each a unique name")
         for k, g in enumerate(self.generators):
             if g.lining is not None and g.lining not in wall_names:
-                raise SceneError(src, f"generators[{k}].lining", f"unknown wall {g.lining!r}", f"use one of {wall_names}")
+                raise SceneError(src, f"generators[{k}].lining", f"unknown wall {g.lining!r}",
+                                 f"use one of {wall_names}")
             if g.lining is not None and g.kind != "spheres":
                 raise SceneError(src, f"generators[{k}].lining", "lines a wall with spheres only",
                                  "set kind = \"spheres\" (or remove lining)")
@@ -470,7 +471,8 @@ def apply_overrides(raw: dict, overrides: list[str], source: str = "--set") -> d
             else:
                 node = node.setdefault(p, {})
             if not isinstance(node, (dict, list)):
-                raise SceneError("--set", path, f"{p!r} is a value, not a table", "set it directly, e.g. simulation.dt=1e-5")
+                raise SceneError("--set", path, f"{p!r} is a value, not a table",
+                                 "set it directly, e.g. simulation.dt=1e-5")
         if isinstance(node, list):
             raise SceneError("--set", path, "names an array", "index it, e.g. phases.1.dt=1e-5")
         node[key] = value

@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 import math
 import os
-import warnings
 import time as _time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +21,9 @@ import taichi as ti
 
 from . import builder, model
 from .engine import PATHS, Fields, layout, make_kernels
-from .physics import bond, contact
 from .errors import ArchError, InstabilityError, SceneError
 from .model import Config
+from .physics import bond, contact
 from .scene import Scene
 
 ARCHS = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan"}
@@ -73,7 +73,7 @@ def init_taichi(arch: str = "cpu", precision: str = "f32"):
         return
     fp = ti.f32 if precision == "f32" else ti.f64
     # fast_math off: IEEE arithmetic, so the kernel paths (chosen by N) give bit-identical
-    # results; it costs about 5 % (benchmarks/NOTES.md)
+    # results (its cost: benchmarks/NOTES.md, "Single-thread kernel steps")
     ti.init(arch=getattr(ti, ARCHS[arch]), default_fp=fp, default_ip=ti.i32, log_level=ti.WARN,
             random_seed=0, fast_math=False, cpu_max_num_threads=threads)
     _runtime["key"] = key
@@ -150,10 +150,14 @@ class Simulation:
             up.update(w_point=b.wall_point, w_normal=b.wall_normal, w_on=np.ones(cfg.n_walls), w_mu=b.wall_friction)
         if cfg.bonds:
             n, B = cfg.n, cfg.bond_slots
-            bj = -np.ones((n, B), dtype=np.int32); bl = np.zeros((n, B)); cnt = np.zeros(n, dtype=np.int32)
+            bj = -np.ones((n, B), dtype=np.int32)
+            bl = np.zeros((n, B))
+            cnt = np.zeros(n, dtype=np.int32)
             for (i, j), L in zip(b.bonds, b.bond_length):
                 for p, q in ((i, j), (j, i)):
-                    bj[p, cnt[p]] = q; bl[p, cnt[p]] = L; cnt[p] += 1
+                    bj[p, cnt[p]] = q
+                    bl[p, cnt[p]] = L
+                    cnt[p] += 1
             up.update(b_j=bj, b_length=bl, b_count=cnt)
         self.fields.write(up)
 
@@ -174,7 +178,8 @@ class Simulation:
                 self.fields.write(self._clear_flags())
                 self.path = "parallel"
                 warnings.warn(f"{self.scene.name}: the CPU threads of the team kernel did not all start "
-                              f"(another program busy on the cores?); continuing with one launch per step")
+                              f"(another program busy on the cores?); continuing with one launch per step",
+                              stacklevel=2)
                 continue
             if error & layout.OVERFLOW:  # some list was longer than its slots
                 need = int(self.fields.read(["overflow"])["overflow"][0])
@@ -211,7 +216,7 @@ class Simulation:
         """From the chunk's snapshot, one step at a time to the first that goes non-finite, too
         fast or too deep; leave the state just before it and raise InstabilityError with a diagnosis."""
         finite = False
-        for s in range(k):
+        for _ in range(k):
             self.fields.backup()
             self._launch(1, dt)
             flags = self.fields.read(["bad", "deep"])
@@ -256,7 +261,8 @@ class Simulation:
                      f"{self.config.max_overlap:g}), closing at {speed:.3g} m/s, {speed * dt:.3g} m per step of "
                      f"{dt:.3g} s: the particles are about to pass through each other; ")
             if dt > crit:
-                cause += f"dt = {dt:.3g} s is {dt / crit:.2g} x the critical estimate {crit:.3g} s: lower dt (or use \"auto\")"
+                cause += (f"dt = {dt:.3g} s is {dt / crit:.2g} x the critical estimate {crit:.3g} s: "
+                          f"lower dt (or use \"auto\")")
             else:
                 cause += "lower dt (\"auto\" accounts for the initial speeds), slow the particles, or start them apart"
             x = st["x"][i]
@@ -266,7 +272,8 @@ class Simulation:
         mine = (c["i"] == i) | (c["j"] == i)
         rel = np.array([ov / R[i] for ov in c["overlap"][mine]]) if mine.any() else np.zeros(1)
         if dt > crit:
-            cause = f"dt = {dt:.3g} s is {dt / crit:.2g} x the critical estimate {crit:.3g} s: lower dt (or use \"auto\")"
+            cause = (f"dt = {dt:.3g} s is {dt / crit:.2g} x the critical estimate {crit:.3g} s: "
+                     f"lower dt (or use \"auto\")")
         elif rel.max() > 0.2:
             cause = (f"particle {i} overlaps a neighbour by {rel.max():.0%} of its radius: a heavy overlap, "
                      f"stiffer than dt allows; start the particles apart or lower dt")
@@ -274,7 +281,8 @@ class Simulation:
             cause = (f"dt = {dt:.3g} s ({dt / crit:.2g} x the critical estimate) is too large for the stiffest "
                      f"contact or bond here: lower dt")
         x, v = st["x"][i], float(np.linalg.norm(st["v"][i]))
-        what = "a particle gained more kinetic energy than the whole scene holds" if finite else "the state went non-finite"
+        what = ("a particle gained more kinetic energy than the whole scene holds" if finite
+                else "the state went non-finite")
         msg = (f"{self.scene.name}: {what} at step {self.steps + 1} (t = {self.time + dt:.6g} s), "
                f"first at particle {i} (at ({x[0]:.4g}, {x[1]:.4g}) m, {v:.3g} m/s the step before); "
                f"likely cause: {cause}")
@@ -360,7 +368,8 @@ class Simulation:
             hist = {nm: np.concatenate([v, np.full(nb, np.nan)]) for nm, v in hist.items()}
             hist.update({nm: np.concatenate([np.full(nc, np.nan), f[nm][br, bcol]]) for nm in b_hist})
             out = {"i": np.concatenate([i, br]), "j": np.concatenate([j, bj]),
-                   "overlap": np.concatenate([overlap, f["b_length"][br, bcol] - np.linalg.norm(x[bj] - x[br], axis=1)]),
+                   "overlap": np.concatenate([overlap,
+                                              f["b_length"][br, bcol] - np.linalg.norm(x[bj] - x[br], axis=1)]),
                    "bonded": np.concatenate([out["bonded"], np.ones(nb, dtype=bool)])}
         bonded = out["bonded"]
         fn, fs = np.zeros(len(bonded)), np.zeros(len(bonded))

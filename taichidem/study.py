@@ -192,7 +192,7 @@ def _column_scene(normal, integrator, precision, n=8, sp: Specimen = PAPER):
 def run_column(p: _Problem, dt: float, normal: str) -> dict:
     p.reset(dt)
     sim = p.sim
-    sim.step(max(1, round(0.3 / dt)))  # settled: kinetic energy below 1e-25 J (measured)
+    sim.step(max(1, round(0.3 / dt)))  # settled (the energy left: benchmarks/NOTES.md, "The accuracy study")
     c = sim.contacts()
     ybase = np.where(c["j"] < 0, -1.0, sim.state()["x"][c["i"], 1])  # floor contact first, then upwards
     overlap = c["overlap"][np.argsort(ybase)]
@@ -211,7 +211,8 @@ def _collapse_scene(normal, integrator, precision, count, sp: Specimen = PAPER):
         "contact": {"normal": normal, "friction": sp.friction,
                     **({"stiffness": sp.linear_k} if normal == "linear" else {})},
         "materials": [sp.soil],
-        "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]}, {"name": "left", "point": [0, 0], "normal": [1, 0]},
+        "walls": [{"name": "floor", "point": [0, 0], "normal": [0, 1]},
+                  {"name": "left", "point": [0, 0], "normal": [1, 0]},
                   {"name": "right", "point": [width, 0], "normal": [-1, 0]}],
         "generators": [{"count": count, "radius": R, "material": "soil", "region": [[0, 0], [width, 95 * R]],
                         "spacing": 1.1}]})
@@ -296,8 +297,9 @@ def sweep(plan: dict, progress=print, scene: Scene | None = None) -> list[dict]:
                              **{f"impact_{k}_error": abs(r[k] - own[k]) / own[k] for k in ("overlap", "force", "time",
                                                                                           "rebound")},
                              "impact_force_vs_hertz": r["force"] / hertz["force"] - 1.0,
-                             "column_overlap_error": cr["column_error"], "column_wall_s": cr["step_wall_s"], "_x": cl["x"],
-                             "_height": cl["height"], "_runout": cl["runout"], "collapse_wall_s": cl["step_wall_s"],
+                             "column_overlap_error": cr["column_error"], "column_wall_s": cr["step_wall_s"],
+                             "_x": cl["x"], "_height": cl["height"], "_runout": cl["runout"],
+                             "collapse_wall_s": cl["step_wall_s"],
                              "collapse_particle_steps_per_s": cl["n"] * cl["steps"] / max(cl["step_wall_s"], 1e-12),
                              "impact_wall_s": t_imp})
                 progress(f"{normal:6s} {integrator:6s} {precision} dt {frac:g} x critical: impact force error "
@@ -309,7 +311,8 @@ def sweep(plan: dict, progress=print, scene: Scene | None = None) -> list[dict]:
         for r in group:
             r["collapse_height_error"] = abs(r["_height"] - ref["_height"]) / ref["_height"]
             r["collapse_runout_error"] = abs(r["_runout"] - ref["_runout"]) / max(abs(ref["_runout"]), sp.radius)
-            r["collapse_position_error_R"] = float(np.sqrt(np.mean(np.sum((r["_x"] - ref["_x"]) ** 2, axis=1)))) / sp.radius
+            r["collapse_position_error_R"] = (float(np.sqrt(np.mean(np.sum((r["_x"] - ref["_x"]) ** 2, axis=1))))
+                                              / sp.radius)
     for r in rows:
         for k in ("_x", "_height", "_runout"):
             r.pop(k)
@@ -345,7 +348,8 @@ def markdown(rows) -> str:
             "collapse wall (s) |")
     lines = [head, "|" + " --- |" * 11]
     for r in rows:
-        lines.append(f"| {r['normal']} | {r['integrator']} | {r['precision']} | {r['dt_fraction']:g} | {r['dt_s']:.2e} | "
+        lines.append(f"| {r['normal']} | {r['integrator']} | {r['precision']} | {r['dt_fraction']:g} | "
+                     f"{r['dt_s']:.2e} | "
                      f"{r['impact_overlap_error']:.1e}, {r['impact_force_error']:.1e}, {r['impact_time_error']:.1e}, "
                      f"{r['impact_rebound_error']:.1e} | {r['impact_force_vs_hertz']:+.3f} | "
                      f"{r['column_overlap_error']:.1e} | {r['collapse_height_error']:.1e}, "
@@ -362,7 +366,8 @@ def chart(rows, path):
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     # (the collapse is not charted: it is chaotic, so its errors do not fall with dt; see the table)
-    panels = [("impact_wall_s", "impact_force_error", "two-body impact: peak force error against the law's exact solution"),
+    panels = [("impact_wall_s", "impact_force_error",
+               "two-body impact: peak force error against the law's exact solution"),
               ("column_wall_s", "column_overlap_error", "resting column: overlap error against the law's statics")]
     for ax, (cx, ey, title) in zip(axes, panels):
         keep = [r for r in rows if r[ey] > 0]
@@ -381,7 +386,8 @@ def chart(rows, path):
 
     handles = [Line2D([], [], ls="", marker="o", color=c, label=n) for n, c in
                (("paper", "#c01a1a"), ("hertz", "#1a4dd8"), ("linear", "#2a9d3a"))]
-    handles += [Line2D([], [], ls="", marker="o", color="k", label="f64"), Line2D([], [], ls="", marker="x", color="k", label="f32"),
+    handles += [Line2D([], [], ls="", marker="o", color="k", label="f64"),
+                Line2D([], [], ls="", marker="x", color="k", label="f32"),
                 Line2D([], [], ls="--", color="k", label="Pareto front")]
     axes[1].legend(handles=handles, fontsize=8, loc="best")
     fig.tight_layout()

@@ -3,12 +3,11 @@ import math
 
 import numpy as np
 import pytest
+from conftest import SOIL, R, e_star_pair, mass
 
 import taichidem as td
 from taichidem import builder
 from taichidem.cli import main
-
-from conftest import R, SOIL, e_star_pair, mass
 
 G = 9.81
 
@@ -129,7 +128,7 @@ def test_components_match_a_union_find(np_rng):
         i, j = np_rng.integers(0, n, e), np_rng.integers(0, n, e)
         parent = list(range(n))
 
-        def root(a):
+        def root(a, parent=parent):
             while parent[a] != a:
                 a = parent[a]
             return a

@@ -3,11 +3,12 @@ shape x friction x rotation x integrator x radii x precision x kernel path, reco
 tests/data/digests.npz. A change that keeps the physics keeps every digest; a change that alters
 the physics on purpose re-records them (TAICHIDEM_UPDATE_DIGESTS=1) in a commit that says why.
 
-The three kernel paths must give the same digests, and do. The default run takes a strength-3 covering subset of the 192 cells (every combination of any
-three factors appears), about 20 cells; TAICHIDEM_DIGESTS=all runs all 192. Bitwise equality is
-asserted on the kind of machine the digests were recorded on (CPU architecture and vector
-extensions, Taichi version: the compiled code differs with them); elsewhere the states are
-compared to rounding-level tolerances instead."""
+The three kernel paths must give the same digests, and do. The default run takes a strength-3
+covering subset of the 192 cells (every combination of any three factors appears), about 20
+cells; TAICHIDEM_DIGESTS=all runs all 192. Bitwise equality is asserted on the kind of machine
+the digests were recorded on (CPU architecture and vector extensions, Taichi version: the
+compiled code differs with them); elsewhere the states are compared to rounding-level
+tolerances instead."""
 import hashlib
 import itertools
 import os

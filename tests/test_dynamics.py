@@ -5,11 +5,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SOIL, R, mass, scene
 
 import taichidem as td
 from taichidem.scene import load_scene
-
-from conftest import R, SOIL, mass, scene
 
 SCENES = Path(__file__).parent / "scenes"
 FLOOR = {"name": "floor", "point": [0.0, 0.0], "normal": [0.0, 1.0]}
@@ -227,8 +226,8 @@ def test_kernel_path_by_particle_count(monkeypatch):
     assert small.path == "serial"
     wide = [{"kind": "spheres", "count": TEAM_FROM, "radius": R, "material": "soil",
              "region": [[0, 0], [0.2, 0.2]], "spacing": 1.0}]
-    big = td.Simulation(pour_scene(count=TEAM_FROM, generators=wide, domain={"min": [-0.01, -0.01], "max": [0.21, 0.22]},
-                                   walls=[FLOOR], phases=[]))
+    big = td.Simulation(pour_scene(count=TEAM_FROM, generators=wide,
+                                   domain={"min": [-0.01, -0.01], "max": [0.21, 0.22]}, walls=[FLOOR], phases=[]))
     assert big.path == ("team" if cpu_threads() >= 2 else "serial")
     monkeypatch.setenv("TAICHIDEM_THREADS", "1")  # one thread: no team
     one = td.Simulation(big.scene)

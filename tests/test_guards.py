@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SOIL
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import taichidem as td
 from taichidem.cli import main
-from conftest import SOIL
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -124,7 +124,8 @@ def test_blowup_keeps_the_last_checkpoint(tmp_path, scene_file):
     sc = td.load_scene(scene_file)
     crit = builder.critical_dt(sc, builder.build(sc))
     out = tmp_path / "o"
-    rc = main(["run", str(scene_file), "--quiet", "--out", str(out), "--force", "--set", "output.checkpoint_every_s=0.05",
+    rc = main(["run", str(scene_file), "--quiet", "--out", str(out), "--force",
+               "--set", "output.checkpoint_every_s=0.05",
                "--set", f"phases.1.dt={20 * crit}", "--set", 'contact.normal="hertz"'])
     assert rc == 1
     ck = td.Simulation.load(out / "checkpoint.npz")
@@ -148,7 +149,8 @@ VALID = {
 
 junk = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12),
                  st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
-                 st.lists(st.floats(-1e3, 1e3), max_size=3), st.dictionaries(st.text(max_size=4), st.integers(), max_size=2))
+                 st.lists(st.floats(-1e3, 1e3), max_size=3),
+                 st.dictionaries(st.text(max_size=4), st.integers(), max_size=2))
 
 
 def _paths(d, prefix=()):

@@ -8,14 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SOIL
+from test_scene_cli import GOOD  # the one-particle scene the CLI tests use
 
 import taichidem as td
 from taichidem import builder
 from taichidem.cli import main
-from conftest import SOIL
 
 R = 0.002
-from test_scene_cli import GOOD  # the one-particle scene the CLI tests use
+
 PHASES = """
 [[phases]]
 name = "one"
@@ -59,7 +60,8 @@ def assert_refused(r, *words):
 def pair_dict(E=4e6, v=0.0, normal="paper", damping="critical", max_overlap=0.5, gap=0.01, gravity=(0.0, 0.0)):
     """Two particles head on along x, each at speed v (closing at 2 v), no walls."""
     mat = {"name": "m", "density": SOIL["density"], "young_modulus": E, "poisson_ratio": SOIL["poisson_ratio"]}
-    return {"name": "pair", "simulation": {"dt": "auto", "precision": "f64", "gravity": list(gravity), "duration": 4e-4},
+    return {"name": "pair",
+            "simulation": {"dt": "auto", "precision": "f64", "gravity": list(gravity), "duration": 4e-4},
             "domain": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
             "contact": {"normal": normal, "damping": damping, "max_overlap": max_overlap},
             "materials": [mat],
@@ -74,8 +76,9 @@ BAD_NAMES = ["../x", "a/b", "a\\b", "..", ".hidden", "a..b", "x\x1b[31my", "two\
 
 @pytest.mark.parametrize("name", BAD_NAMES, ids=repr)
 def test_a_name_that_is_a_path_is_refused_and_nothing_written(tmp_path, capsys, monkeypatch, name):
-    import tomli_w
     import tomllib
+
+    import tomli_w
 
     monkeypatch.chdir(tmp_path)
     path = write(tmp_path, tomli_w.dumps({**tomllib.loads(GOOD), "name": name}))
@@ -266,7 +269,7 @@ def test_impact_overlap_is_hertz():
 # ------------------------------------------------------------------ 6. coincident particles
 
 def test_five_particles_at_one_point_are_a_scene_error(tmp_path, capsys):
-    five = GOOD + "".join(f"""
+    five = GOOD + "".join("""
 [[particles]]
 x = 0.0
 y = 0.01
@@ -383,8 +386,8 @@ region = [[0.0, 0.0], [1.9, 19.9]]
 """
     path = write(tmp_path, big)
     out = tmp_path / "out"
-    err = one_line_error(capsys, main(["run", str(path), "--out", str(out), "--quiet"]), "generators[0].count",
-                         "needs about", "400000 particles", "50 MB available")
+    one_line_error(capsys, main(["run", str(path), "--out", str(out), "--quiet"]), "generators[0].count",
+                   "needs about", "400000 particles", "50 MB available")
     assert not out.exists()
     one_line_error(capsys, main(["check", str(path)]), "needs about")
 
@@ -422,13 +425,19 @@ def old_pour(g, rng, source, where, first_cluster):
         centre = np.array([x0 + (c + 0.5) * pitch, y0 + (r + 0.5) * pitch])
         centre += rng.uniform(-1, 1, 2) * g.jitter * free
         if g.kind == "spheres":
-            xs.append(centre); rs.append(Rg); cl.append(-1); phis.append(0.0)
+            xs.append(centre)
+            rs.append(Rg)
+            cl.append(-1)
+            phis.append(0.0)
             continue
         shape = shapes[rng.integers(len(shapes))]
         theta = rng.uniform(0, 2 * math.pi)
         rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
         for off in shape:
-            xs.append(centre + rot @ off * Rg); rs.append(Rg); cl.append(first_cluster + k); phis.append(theta)
+            xs.append(centre + rot @ off * Rg)
+            rs.append(Rg)
+            cl.append(first_cluster + k)
+            phis.append(theta)
     xs = np.array(xs)
     v = rng.normal(0, 1, xs.shape) * g.speed if g.speed > 0 else np.zeros_like(xs)
     if g.kind == "clusters" and g.speed > 0:
@@ -447,7 +456,8 @@ def old_bonds(x, radius, cluster, tol=1e-6):
                 i, j = ids[a], ids[b]
                 d = float(np.linalg.norm(x[j] - x[i]))
                 if d <= (radius[i] + radius[j]) * (1 + tol):
-                    pairs.append((i, j)); lengths.append(d)
+                    pairs.append((i, j))
+                    lengths.append(d)
     return np.array(pairs, dtype=np.int32).reshape(-1, 2), np.array(lengths, dtype=np.float64)
 
 
@@ -496,7 +506,9 @@ def test_cluster_draws_follow_the_generators_rare_redraw():
     r2.bit_generator.state = state
     want = [[], [], []]
     for _ in range(50):
-        want[0].append(r1.uniform(-1, 1, 2)); want[1].append(r1.integers(3)); want[2].append(r1.uniform(0, 2 * math.pi))
+        want[0].append(r1.uniform(-1, 1, 2))
+        want[1].append(r1.integers(3))
+        want[2].append(r1.uniform(0, 2 * math.pi))
     got = builder._cluster_draws(r2, 50, 3)
     assert same_arrays([np.array(w) for w in want], got)
     assert r1.bit_generator.state == r2.bit_generator.state

@@ -116,7 +116,8 @@ def test_each_scene_script_runs_with_its_defaults(script, tmp_path, vulkan):
 def test_small_collapse_default_pour_region_holds_its_count():
     for kind, count in (("clusters", 150), ("spheres", 150), ("clusters", 400)):
         b = td.builder.build(make_scene(kind, count))  # a region that cannot hold them raises
-        assert (b.n if kind == "spheres" else len(set(b.cluster.tolist()))) == (3 * count if kind == "spheres" else count)
+        assert ((b.n if kind == "spheres" else len(set(b.cluster.tolist())))
+                == (3 * count if kind == "spheres" else count))
 
 
 def test_scene_script_error_is_one_line_exit_2(tmp_path):

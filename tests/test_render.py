@@ -6,10 +6,10 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import SOIL, scene
 
 import taichidem as td
 from taichidem import render
-from conftest import SOIL, scene
 
 VIEW = ((-0.05, -0.05), (0.05, 0.05))  # m
 R_BIG = 0.005  # m: 12.8 px at 256 px over 0.1 m
@@ -226,7 +226,8 @@ material = "soil"
 [output]
 render = true
 """)
-    env = {**os.environ, "VK_ICD_FILENAMES": str(tmp_path / "none.json"), "VK_DRIVER_FILES": str(tmp_path / "none.json")}
+    env = {**os.environ, "VK_ICD_FILENAMES": str(tmp_path / "none.json"),
+           "VK_DRIVER_FILES": str(tmp_path / "none.json")}
     cmd = [sys.executable, "-m", "taichidem", "run", str(sc), "--quiet", "--out"]
     p = subprocess.run(cmd + [str(tmp_path / "a")], env=env, capture_output=True, text=True)
     assert p.returncode == 2

@@ -4,12 +4,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SOIL, R, e_star_pair
 
 import taichidem as td
 from taichidem import builder
 from taichidem.scene import load_scene
 from taichidem.simulation import InstabilityError
-from conftest import R, SOIL, e_star_pair
 
 SCENES = Path(__file__).parent / "scenes"
 
@@ -74,7 +74,8 @@ def test_dt_far_above_the_estimate_is_caught_naming_step_and_particle(fraction, 
     with pytest.raises(InstabilityError) as e:
         sim.run(tmp_path)
     err = e.value
-    assert f"step {err.step}" in str(err) and f"particle {err.particle}" in str(err) and "critical estimate" in err.cause
+    assert (f"step {err.step}" in str(err) and f"particle {err.particle}" in str(err)
+            and "critical estimate" in err.cause)
     assert "last_good.npz" in str(err)
     good = td.Simulation.load(tmp_path / "last_good.npz")  # the state just before: finite, continuable
     assert good.steps == err.step - 1
@@ -154,7 +155,8 @@ def test_boulder_1000_times_heavier_does_not_tunnel_through_the_bed():
     assert b.mass.max() / b.mass.min() == pytest.approx(1000)
     # dt from the smallest particle: the lightest mode (the bed's spheres) sets it
     small_only = sc.with_overrides(["particles.0.radius=0.002"])
-    assert builder.resolve_dt(sc, b, None) == pytest.approx(builder.resolve_dt(small_only, builder.build(small_only), None))
+    assert builder.resolve_dt(sc, b, None) == pytest.approx(
+        builder.resolve_dt(small_only, builder.build(small_only), None))
     sim = td.Simulation(sc)
     boulder = int(np.argmax(b.radius))
     deepest = 0.0

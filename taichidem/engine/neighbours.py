@@ -1,11 +1,11 @@
 """Neighbour lists: Verlet lists with a skin, rebuilt only when some particle has moved more
 than skin/2 since the last build, so no contact can be missed in between. A rebuild sorts the
 particles into cells by counting sort (serial loops: count, scan, scatter; deterministic, and at
-these sizes cheaper than a parallel dispatch, DESIGN.md), then lists for each particle i every
-particle j > i within R_i + R_j + skin in the 9 cells around it (a half list: each pair once,
-owned by its lower index), and every wall within R_i + skin. The contact history lives in the
-neighbour slots and moves with its partner at a rebuild. A list longer than its slots raises
-`overflow`; the caller restores the snapshot, regrows and redoes, never truncates."""
+these sizes cheaper than a parallel dispatch, benchmarks/NOTES.md "Neighbour lists"), then lists
+for each particle i every particle j > i within R_i + R_j + skin in the 9 cells around it (a half
+list: each pair once, owned by its lower index), and every wall within R_i + skin. The contact
+history lives in the neighbour slots and moves with its partner at a rebuild. A list longer than
+its slots raises `overflow`; the caller restores the snapshot, regrows and redoes, never truncates."""
 from types import SimpleNamespace
 
 import taichi as ti
