@@ -21,6 +21,7 @@ def make(cfg, f):
     U = SimpleNamespace(**(dict(cfg.uniform) if uniform else {
         k: 0.0 for k in ("rsum", "E_star", "R_star", "m_d", "ratio", "E_wall", "R", "m", "ratio_wall")}))
     history = [getattr(f, h.name) for h in contact.history(cfg)]
+    H = len(history)
     partner_moment = contact.pair_moments(cfg)
 
     @ti.func
@@ -118,28 +119,28 @@ def make(cfg, f):
 
     @ti.func
     def touching(i, k, j, overlap, nrm, E_star, R_star, m_d, ratio, mu, dt):
-        """The contact in slot k of row i is touching: the law's forces (eqs 2.10-2.21), its history
-        updated; returns (F on i, moment on i, moment on j)."""
+        """The contact in slot k of row i is touching: the law (physics.contact) on its history;
+        returns (F on i, moment on i, moment on j)."""
         tan = ti.Vector([-nrm[1], nrm[0]])
         du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
-        e_s_old = 0.0
-        if ti.static(cfg.friction):
-            e_s_old = f.c_es[i, k]
         sqrt_ratio = ti.sqrt(ratio)
         if ti.static(uniform):
             sqrt_ratio = ti.sqrt(U.ratio) if j >= 0 else ti.sqrt(U.ratio_wall)
-        f_n, f_s, e_n, e_s = contact.ordinary_contact(cfg, overlap, du_n, du_s, v_n, v_s, f.c_en[i, k], e_s_old,
-                                                      E_star, R_star, m_d, ratio, sqrt_ratio, mu)
-        f.c_touch[i, k] = 1
-        f.c_en[i, k] = e_n
-        f.c_fn[i, k] = f_n
-        if ti.static(cfg.friction):
-            f.c_es[i, k] = e_s
-            f.c_fs[i, k] = f_s
-        m_j = 0.0
+        hist = ti.Vector([0.0] * H, dt=real)
+        for h in ti.static(range(H)):
+            hist[h] = history[h][i, k]
+        R_j = 0.0
+        omega_j = 0.0
         if j >= 0:
-            m_j = -f.radius[j] * f_s
-        return -f_n * nrm - f_s * tan, -f.radius[i] * f_s, m_j
+            R_j = f.radius[j]
+            omega_j = f.omega[j]
+        f_n, f_s, m_i, m_j, after = contact.ordinary_contact(cfg, hist, overlap, du_n, du_s, v_n, v_s, E_star, R_star,
+                                                             m_d, ratio, sqrt_ratio, mu, f.radius[i], R_j, f.omega[i],
+                                                             omega_j, dt)
+        f.c_touch[i, k] = 1
+        for h in ti.static(range(H)):  # (a new name: Taichi does not rebind `hist` from a returned tuple)
+            history[h][i, k] = after[h]
+        return -f_n * nrm - f_s * tan, m_i, m_j
 
     @ti.func
     def contacts(i, dt, force, moment):

@@ -8,14 +8,17 @@ import taichi as ti
 from . import damping, normal, tangential
 
 History = namedtuple("History", "name carried doc")
+# where each entry sits in the history vector `ordinary_contact` takes and returns (`history` order)
+E_N, F_N, E_S, F_S = 0, 1, 2, 3
 
 
 def history(cfg) -> list:
     """The per-contact history of an ordinary contact, in the neighbour slots (fields of shape
-    (particles, slots)). `carried`: a spring's stretch, which moves with its partner when the lists
-    are rebuilt; the forces are outputs, recomputed every step (zero after a rebuild). Every entry
-    is zeroed when the contact opens. The engine iterates this list to allocate, carry over, reset
-    and report (`Simulation.contacts`)."""
+    (particles, slots)), in the order of the vector `ordinary_contact` takes and returns.
+    `carried`: a spring's stretch, which moves with its partner when the lists are rebuilt; the
+    forces are outputs, recomputed every step (zero after a rebuild). Every entry is zeroed when the
+    contact opens. The engine iterates this list to allocate, carry over, reset and report
+    (`Simulation.contacts`); a new law appends its entries here."""
     h = [History("c_en", True, "elastic normal force e_n, N (normal)"),
          History("c_fn", False, "normal force f_n, N (compression positive)")]
     if cfg.friction:
@@ -31,15 +34,19 @@ def pair_moments(cfg) -> bool:
 
 
 @ti.func
-def ordinary_contact(cfg: ti.template(), overlap, du_n, du_s, v_n, v_s, e_n_old, e_s_old, E_star, R_star, m_d,
-                     ratio, sqrt_ratio, mu):
-    """Normal and shear force of an ordinary contact (eqs 2.10-2.21).
-    du_n, du_s: relative displacement increments over the step (eqs 2.10-2.11, approach
-    positive); v_n, v_s: the relative velocities the dashpots see; ratio = K_s / K_n.
-    Returns (f_n, f_s, e_n, e_s)."""
+def ordinary_contact(cfg: ti.template(), hist, overlap, du_n, du_s, v_n, v_s, E_star, R_star, m_d, ratio, sqrt_ratio,
+                     mu, R_i, R_j, omega_i, omega_j, dt):
+    """One step of an ordinary contact (eqs 2.10-2.21): the normal law, its dashpot with the
+    tension cut-off, the shear spring with the Coulomb limit.
+    hist: the contact's history before the step (a vector in `history` order); du_n, du_s: the
+    relative displacement increments over the step (eqs 2.10-2.11, approach positive); v_n, v_s:
+    the relative velocities the dashpots see; ratio = K_s / K_n; R_i, R_j, omega_i, omega_j: the
+    radii and spins (R_j = omega_j = 0 for a wall), for the moments and for laws that need them.
+    Returns (f_n, f_s, the moment on i, the moment on j, the history after): the force on i is
+    -f_n n - f_s t, on j the opposite."""
     a = normal.contact_radius(R_star, overlap)
     K_n = normal.normal_stiffness(cfg.normal, cfg.k_linear, E_star, a)
-    e_n = normal.elastic_normal(cfg.normal, e_n_old, K_n, du_n, E_star, a, overlap)
+    e_n = normal.elastic_normal(cfg.normal, hist[E_N], K_n, du_n, E_star, a, overlap)
     f_n = e_n
     eta_n = 0.0
     if ti.static(cfg.damping != "none"):
@@ -47,12 +54,15 @@ def ordinary_contact(cfg: ti.template(), overlap, du_n, du_s, v_n, v_s, e_n_old,
         f_n = e_n + eta_n * v_n
     f_n = ti.max(f_n, 0.0)  # tension cut-off
     f_s = 0.0
-    e_s = 0.0
+    after = hist
+    after[E_N] = e_n
+    after[F_N] = f_n
     if ti.static(cfg.friction):
-        fe = tangential.shear(cfg, e_s_old, du_s, v_s, ratio, sqrt_ratio, K_n, eta_n, mu, f_n)
+        fe = tangential.shear(cfg, hist[E_S], du_s, v_s, ratio, sqrt_ratio, K_n, eta_n, mu, f_n)
         f_s = fe[0]
-        e_s = fe[1]
-    return f_n, f_s, e_n, e_s
+        after[E_S] = fe[1]
+        after[F_S] = f_s
+    return f_n, f_s, -R_i * f_s, -R_j * f_s, after
 
 
 @ti.func
