@@ -34,6 +34,7 @@ demo: install
 
 test: $(BIN)/python vulkan
 	$(BIN)/pip install -q -e ".[test]"
+	$(BIN)/ruff check taichidem tests benchmarks scenes
 	$(BIN)/python -m pytest
 
 bench: install

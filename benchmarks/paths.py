@@ -26,10 +26,11 @@ VARIANTS = (("serial", "serial", None), ("team, 1 thread", "team", "1"), ("team"
 
 
 def make_states(n: int, out: Path) -> dict:
-    import taichidem as td
-    from taichidem import builder
     from speed import column_scene, settle
     from vs_lammps import bench_scene
+
+    import taichidem as td
+    from taichidem import builder
 
     paths = {"hertz": out / f"hertz_{n}.npz", "paper": out / f"paper_{n}.npz"}
     if not paths["hertz"].exists():

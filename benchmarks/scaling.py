@@ -15,16 +15,17 @@ team or parallel) is the one the Simulation chooses for N, unless `--mode` names
 """
 import argparse
 import platform
-
-import numpy as np
 import resource
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import taichidem as td  # noqa: E402
 from speed import column_scene  # noqa: E402
+
+import taichidem as td  # noqa: E402
 
 
 def rss_bytes() -> int:

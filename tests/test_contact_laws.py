@@ -3,11 +3,10 @@ import math
 
 import numpy as np
 import pytest
+from conftest import R, e_star_pair, mass, mindlin, rtol, scene
 
 import taichidem as td
 from taichidem.physics.damping import restitution_beta
-
-from conftest import R, e_star_pair, mass, mindlin, rtol, scene
 
 DT = 1e-6
 OVERLAP = 2e-5  # m, 1 % of R

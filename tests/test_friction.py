@@ -16,15 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import taichi as ti
-from hypothesis import given, settings, strategies as st
+from conftest import SOIL, R, e_star_pair, mass, mindlin, scene
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import taichidem as td
 from taichidem import builder
 from taichidem.physics import tangential
 from taichidem.scene import load_scene
 from taichidem.simulation import init_taichi
-
-from conftest import R, SOIL, e_star_pair, mass, mindlin, scene
 
 SCENES = Path(__file__).parent / "scenes"
 G = 9.81

@@ -9,16 +9,15 @@ import signal
 import subprocess
 import sys
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import R, scene
+from test_guards import SCENE, _same_run
 
 import taichidem as td
 from taichidem.cli import main
-from conftest import R, scene
-from test_guards import SCENE, _same_run
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--quiet", "--set", "phases.0.duration=0.02", "--set", "phases.0.until=\"duration\"",

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SOIL
 
 import taichidem as td
 from taichidem import media, render
 from taichidem.scene import SceneError
-from conftest import SOIL
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -5,7 +5,6 @@ import taichi as ti
 
 from . import layout
 
-
 # Taichi 1.7's Vulkan backend lays a tree's 4-byte fields out before its 8-byte ones and, when
 # the 4-byte elements are odd in number, places the first 8-byte field 4 bytes too early, over
 # the last 4-byte element: writing one field changed another (seen on lavapipe: a wall's on/off

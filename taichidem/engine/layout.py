@@ -25,9 +25,10 @@ def fields(cfg) -> list:
     two_pass = not cfg.serial
     F = [
         # Positions and rotation angles are float64 whatever the precision: at the paper's dt a step
-        # moves a particle by about one f32 ulp of a position of 0.3 m (3e-8 m), so f32 positions
+        # moves a particle by about one f32 ulp of a position a few tenths of a metre out, so f32 positions
         # would round most of each step's motion away (slow particles would not move at all).
-        # Relative vectors are formed in f64 and then cast, so contact geometry keeps its digits.
+        # Relative vectors are formed in f64 and then cast, so contact geometry keeps its digits
+        # (benchmarks/NOTES.md, "f64 positions").
         Field("x", "f64", "n", "state", True), Field("x_ref", "f64", "n", "state", True),
         Field("phi", "f64", "n", "state"), Field("v", "real", "n", "state", True), Field("omega", "real", "n", "state"),
     ]

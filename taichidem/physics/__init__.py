@@ -21,4 +21,6 @@ Adding a law: write its ti.func (and host twin) in its module, declare its histo
 `contact.history` (or the bond's) if it keeps any, add its parameters to model.Config, and call
 it from `contact.ordinary_contact`; the kernel paths do not change.
 """
-from . import bond, contact, damping, normal, tangential  # noqa: F401
+from . import bond, contact, damping, normal, tangential
+
+__all__ = ["bond", "contact", "damping", "normal", "tangential"]

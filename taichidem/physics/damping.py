@@ -66,8 +66,8 @@ def restitution_beta(normal: str, e: float) -> float:
 
     The closed forms (linear: beta = 2 zeta, zeta = -ln e / sqrt(pi^2 + ln^2 e); Hertzian:
     beta = sqrt(5) (-ln e) / sqrt(pi^2 + ln^2 e)) assume the dashpot may pull at the end of the
-    impact. With the tension cut-off the impact ends earlier and rebounds faster (at e = 0.3,
-    linear: 0.40 instead of 0.30), so beta is found by bisection on the impact with the cut-off."""
+    impact. With the tension cut-off the impact ends earlier and rebounds faster (benchmarks/NOTES.md,
+    "Restitution with the tension cut-off"), so beta is found by bisection on the impact with the cut-off."""
     if e >= 1.0:
         return 0.0
     hertzian = normal != "linear"
