@@ -6,6 +6,10 @@ the phase marked initial_state, or else the end of the phase before the first th
 walls, or else the start of the run. There the mass's extent is recorded, for runout, and its
 base (the bottom layer of grains) and the probe particle (the base's centre) are chosen: the
 paper's figs 4.6/4.7 follow the forces on one particle at the bottom of the mass.
+
+Within a phase the run steps to whichever of its observers (`Observer`: frames, history rows, the
+rest check, checkpoints) is due first, then lets each look in that order; a new kind of output
+(VTK files, say) is one more observer.
 """
 from __future__ import annotations
 
@@ -381,6 +385,72 @@ class _CtrlC:
         return False
 
 
+class Observer:
+    """Something that watches a run's phases: it is `due` at some step of the phase (the run
+    steps to the nearest of its observers'), then `observe`s the run (returns True to end the
+    phase). History rows, the rest check, frames and checkpoints are observers."""
+
+    def due(self, done: int) -> int:
+        """The step (counted within the phase) at which it next wants to look, from `done`."""
+        return 1 << 62
+
+    def observe(self, run, done: int, total: int) -> bool:
+        return False
+
+
+class Frames(Observer):
+    """The movies' frames (render.Recorder), each at its simulated time."""
+
+    def __init__(self, rec):
+        self.rec = rec
+
+    def due(self, done):
+        return done + self.rec.steps_to_next(self.rec.sim.dt) if self.rec.active else super().due(done)
+
+    def observe(self, run, done, total):
+        self.rec.maybe_frame()
+        return False
+
+
+class HistoryRows(Observer):
+    """A history.csv row every `every` steps and at the phase's end; a non-finite state stops the run."""
+
+    def __init__(self, every: int, phase_name: str):
+        self.every, self.phase_name = every, phase_name
+
+    def due(self, done):
+        return (done // self.every + 1) * self.every
+
+    def observe(self, run, done, total):
+        if done % self.every == 0 or done == total:
+            run.record(self.phase_name)
+            if not math.isfinite(run.history[-1][2]):
+                raise FloatingPointError(f"{run.scene.name}: the state is not finite at t = {run.sim.time:.6g} s "
+                                         f"(step {run.sim.steps}); lower dt or check the initial overlaps")
+        return False
+
+
+class RestCheck(Observer):
+    """Every `every` steps of an until-rest phase: the phase ends when its mass is at rest."""
+
+    def __init__(self, every: int, phase):
+        self.every, self.phase = every, phase
+
+    def due(self, done):
+        return (done // self.every + 1) * self.every
+
+    def observe(self, run, done, total):
+        return self.phase.until == "rest" and done % self.every == 0 and run.mass_at_rest(self.phase)
+
+
+class Checkpoints(Observer):
+    """After every chunk: a checkpoint when one is due (simulated or wall time) or a stop signal came."""
+
+    def observe(self, run, done, total):
+        run._maybe_checkpoint()
+        return False
+
+
 class _Run:
     """The protocol's progress (phase, steps done in it, history, initial state, probe), which a
     checkpoint saves so that `resume` continues exactly where it stopped."""
@@ -506,30 +576,19 @@ class _Run:
             if bar is not None:
                 bar.set_description(f"{scene.name}: {ph.name or k}", refresh=False)
             advance(k, sim.time - self.t_start)
-            every_hist = max(1, round(scene.output.history_interval / sim.dt))
-            every_rest = max(1, round(scene.output.rest_check_interval / sim.dt))
             total = max(1, round(ph.duration / sim.dt))
+            watchers = self.observers(ph)
             if not self.history:
                 self.record(ph.name)
             while self.done < total:
                 done = self.done
-                # step to the next history row, rest check or frame, whichever comes first
-                nxt = min(total, (done // every_hist + 1) * every_hist, (done // every_rest + 1) * every_rest)
-                if rec is not None and rec.active:
-                    nxt = min(nxt, done + rec.steps_to_next(sim.dt))
+                # step to the next step any observer is due at (a history row, a rest check, a frame)
+                nxt = min([total] + [o.due(done) for o in watchers])
                 sim.step(nxt - done)
-                if rec is not None:
-                    rec.maybe_frame()
                 advance(k, nxt * sim.dt)
-                self.done = done = nxt
-                if done % every_hist == 0 or done == total:
-                    self.record(ph.name)
-                    if not math.isfinite(self.history[-1][2]):
-                        raise FloatingPointError(f"{scene.name}: the state is not finite at t = {sim.time:.6g} s "
-                                                 f"(step {sim.steps}); lower dt or check the initial overlaps")
-                if ph.until == "rest" and done % every_rest == 0 and self.mass_at_rest(ph):
+                self.done = nxt
+                if any(o.observe(self, nxt, total) for o in watchers):  # in order; True ends the phase
                     break
-                self._maybe_checkpoint()
             if self.history[-1][0] != sim.time:
                 self.record(ph.name)  # every phase's last row is its end state
             advance(k, ph.duration)
@@ -542,6 +601,18 @@ class _Run:
         if bar is not None:
             bar.close()
         return self.finish()
+
+    def observers(self, ph) -> list:
+        """What watches phase `ph`, in the order each looks after a chunk: frames, history rows,
+        the rest check (which may end the phase), checkpoints."""
+        o, dt = self.scene.output, self.sim.dt
+
+        def every(interval):  # in steps of dt
+            return max(1, round(interval / dt))
+
+        return ([Frames(self.rec)] if self.rec is not None else []) + [
+            HistoryRows(every(o.history_interval), ph.name), RestCheck(every(o.rest_check_interval), ph),
+            Checkpoints()]
 
     def mass_at_rest(self, ph) -> bool:
         """Every (free) particle at rest, spin included (`at_rest`), or with rest_of = "main_mass"

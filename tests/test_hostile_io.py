@@ -164,12 +164,15 @@ def test_sigterm_and_sighup_checkpoint_like_ctrl_c(scene_file, tmp_path, sig):
     run = [sys.executable, "-m", "taichidem", "run", "--quiet"]
     p = subprocess.Popen(run + [str(scene_file), "--out", str(tmp_path / "cut")], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    for _ in range(600):  # signal during the collapse, once the initial state is written
+    for _ in range(3000):  # signal during the collapse, as soon as the initial state is written
         if (tmp_path / "cut" / "initial.npz").exists() or p.poll() is not None:
             break
-        time.sleep(0.1)
-    time.sleep(0.5)
+        time.sleep(0.02)
+    # frozen while the signal arrives, so that it lands in the collapse however busy the cores are
+    # (the collapse has about a second of work left; a fixed sleep raced it on a loaded machine)
+    p.send_signal(signal.SIGSTOP)
     p.send_signal(sig)
+    p.send_signal(signal.SIGCONT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 128 + sig, err
     assert signal.Signals(sig).name in err and "resume with: taichidem run --resume" in err
