@@ -551,9 +551,12 @@ class _Run:
                    "{desc} {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
             bar = tqdm(total=sum(p.duration for p in phases), unit="sim s", mininterval=1.0, bar_format=fmt)
 
+        at_rest_ends = any(p.until == "rest" for p in phases)
+
         def advance(k, into):  # the bar at phase k's start + `into` s (clamped: float sums overshoot)
-            if bar is not None:
-                to = min(sum(p.duration for p in phases[:k]) + min(into, phases[k].duration), bar.total)
+            if bar is not None:  # (phases that end at rest: the simulated time itself)
+                to = min(sim.time if at_rest_ends else
+                         sum(p.duration for p in phases[:k]) + min(into, phases[k].duration), bar.total)
                 bar.update(max(0.0, to - bar.n))
 
         if self.resumed:
