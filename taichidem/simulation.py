@@ -216,6 +216,8 @@ class Simulation:
         """From the chunk's snapshot, one step at a time to the first that goes non-finite, too
         fast or too deep; leave the state just before it and raise InstabilityError with a diagnosis."""
         finite = False
+        path = self.path  # one step a launch: the parallel kernel (the same result; a team could fail to meet)
+        self.path = "parallel" if path == "team" else path
         for _ in range(k):
             self.fields.backup()
             self._launch(1, dt)
@@ -232,6 +234,7 @@ class Simulation:
             self.time += dt
         else:  # not reproduced step by step (cannot happen: the steps are the same arithmetic)
             bad, deep = 0, self.config.n
+        self.path = path
         raise self._instability(bad, dt, deep, finite)
 
     def _instability(self, i: int, dt: float, deep: int | None = None, finite: bool = False) -> InstabilityError:
@@ -349,7 +352,7 @@ class Simulation:
         live = np.arange(cfg.slots)[None, :] < f["nb_count"][:, None]
         rows, cols = np.nonzero((f["c_touch"] != 0) & live)
         j = f["nb_j"][rows, cols]
-        keep = (j > rows) | (j < 0)  # each pair once (a half list holds a few j < i after a write)
+        keep = (j > rows) | (j < 0)  # each pair once: half lists hold only j > i (a guard)
         i, j, cols = rows[keep], j[keep], cols[keep]
         overlap = np.empty(len(i))
         pp = j >= 0

@@ -129,14 +129,18 @@ def make(cfg, f):
         hist = ti.Vector([0.0] * H, dt=real)
         for h in ti.static(range(H)):
             hist[h] = history[h][i, k]
-        R_j = 0.0
+        R_j = 0.0  # a wall: no radius, no spin, no inertia of its own
         omega_j = 0.0
+        spin_j = 0.0
+        I_j = 0.0
         if j >= 0:
             R_j = f.radius[j]
             omega_j = f.omega[j]
-        f_n, f_s, m_i, m_j, after = contact.ordinary_contact(cfg, hist, overlap, du_n, du_s, v_n, v_s, E_star, R_star,
-                                                             m_d, ratio, sqrt_ratio, mu, f.radius[i], R_j, f.omega[i],
-                                                             omega_j, dt)
+            spin_j = dashpot_spin(j, dt)
+            I_j = f.inertia[j]
+        f_n, f_s, m_i, m_j, after = contact.ordinary_contact(
+            cfg, hist, overlap, du_n, du_s, v_n, v_s, E_star, R_star, m_d, ratio, sqrt_ratio, mu,
+            f.radius[i], R_j, f.omega[i], omega_j, dashpot_spin(i, dt), spin_j, f.inertia[i], I_j, dt)
         f.c_touch[i, k] = 1
         for h in ti.static(range(H)):  # (a new name: Taichi does not rebind `hist` from a returned tuple)
             history[h][i, k] = after[h]
@@ -185,7 +189,7 @@ def make(cfg, f):
             tan = ti.Vector([-nrm[1], nrm[0]])
             du_n, du_s, v_n, v_s = relative_motion(i, j, nrm, tan, dt)
             w_rel = dashpot_spin(i, dt) - dashpot_spin(j, dt)
-            f_n, f_s, m_b, e_s, e_m = bond.bond_law(cfg, f.b_length[i, k], dist, du_s, v_n, v_s, w_rel, f.omega[i],
+            f_n, f_s, m_i, e_s, e_m = bond.bond_law(cfg, f.b_length[i, k], dist, du_s, v_n, v_s, w_rel, f.omega[i],
                                                     f.omega[j], f.b_es[i, k], f.b_em[i, k], Ri, f.radius[j],
                                                     f.mass[i], f.mass[j], f.inertia[i], f.inertia[j], dt)
             f.b_es[i, k] = e_s
@@ -193,7 +197,7 @@ def make(cfg, f):
             f.b_fn[i, k] = f_n
             f.b_fs[i, k] = f_s
             force += -f_n * nrm - f_s * tan
-            moment += -Ri * f_s - m_b
+            moment += m_i
         return force, moment
 
     @ti.func

@@ -35,13 +35,14 @@ def pair_moments(cfg) -> bool:
 
 @ti.func
 def ordinary_contact(cfg: ti.template(), hist, overlap, du_n, du_s, v_n, v_s, E_star, R_star, m_d, ratio, sqrt_ratio,
-                     mu, R_i, R_j, omega_i, omega_j, dt):
+                     mu, R_i, R_j, omega_i, omega_j, spin_i, spin_j, I_i, I_j, dt):
     """One step of an ordinary contact (eqs 2.10-2.21): the normal law, its dashpot with the
     tension cut-off, the shear spring with the Coulomb limit.
     hist: the contact's history before the step (a vector in `history` order); du_n, du_s: the
     relative displacement increments over the step (eqs 2.10-2.11, approach positive); v_n, v_s:
-    the relative velocities the dashpots see; ratio = K_s / K_n; R_i, R_j, omega_i, omega_j: the
-    radii and spins (R_j = omega_j = 0 for a wall), for the moments and for laws that need them.
+    the relative velocities the dashpots see; ratio = K_s / K_n; R_i, R_j, omega_i, omega_j, spin_i,
+    spin_j, I_i, I_j: the radii, the spins, the spins the dashpots see and the moments of inertia
+    (0 for a wall), for the moments and for the laws that need them (rolling resistance).
     Returns (f_n, f_s, the moment on i, the moment on j, the history after): the force on i is
     -f_n n - f_s t, on j the opposite."""
     a = normal.contact_radius(R_star, overlap)
