@@ -1,11 +1,12 @@
 """The restructuring guard: digests (sha256) of the state after 1000 steps over a matrix of
-shape x friction x rotation x integrator x radii x precision x kernel path, recorded in
+shape x friction x rotation x integrator x radii x precision x kernel path x normal law (the
+exact Hertz law, and the paper's incremental law, whose elastic force is carried history), recorded in
 tests/data/digests.npz. A change that keeps the physics keeps every digest; a change that alters
 the physics on purpose re-records them (TAICHIDEM_UPDATE_DIGESTS=1) in a commit that says why.
 
 The three kernel paths must give the same digests, and do. The default run takes a strength-3
-covering subset of the 192 cells (every combination of any three factors appears), about 20
-cells; TAICHIDEM_DIGESTS=all runs all 192. Bitwise equality is asserted on the kind of machine
+covering subset of the 384 cells (every combination of any three factors appears), 20 cells;
+TAICHIDEM_DIGESTS=all runs all 384. Bitwise equality is asserted on the kind of machine
 the digests were recorded on (CPU architecture and vector extensions, Taichi version: the
 compiled code differs with them); elsewhere the states are compared to rounding-level
 tolerances instead."""
@@ -26,7 +27,7 @@ HERE = Path(__file__).parent
 DATA = HERE / "data" / "digests.npz"
 FACTORS = {"shape": ("spheres", "clusters"), "friction": (True, False), "rotation": (True, False),
            "integrator": ("euler", "verlet"), "radii": ("uniform", "mixed"), "precision": ("f32", "f64"),
-           "path": ("serial", "team", "parallel")}
+           "path": ("serial", "team", "parallel"), "normal": ("hertz", "paper")}
 STEPS = 1000
 
 
@@ -56,7 +57,7 @@ def key(cell) -> str:
 def make_scene(cell):
     raw = load_scene(HERE / "scenes" / "digest_box.toml").raw
     raw["simulation"].update(precision=cell["precision"], integrator=cell["integrator"])
-    raw["contact"]["friction"] = 0.3 if cell["friction"] else 0.0
+    raw["contact"].update(friction=0.3 if cell["friction"] else 0.0, normal=cell["normal"])
     raw["effects"]["rotation"] = cell["rotation"]
     gen = raw["generators"][0]
     if cell["shape"] == "clusters":
