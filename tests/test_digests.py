@@ -4,9 +4,10 @@ exact Hertz law, and the paper's incremental law, whose elastic force is carried
 tests/data/digests.npz. A change that keeps the physics keeps every digest; a change that alters
 the physics on purpose re-records them (TAICHIDEM_UPDATE_DIGESTS=1) in a commit that says why.
 
-The three kernel paths must give the same digests, and do. The default run takes a strength-3
-covering subset of the 384 cells (every combination of any three factors appears), 20 cells;
-TAICHIDEM_DIGESTS=all runs all 384. Bitwise equality is asserted on the kind of machine
+The three kernel paths must give the same digests, and do. The default run takes a strength-2
+covering subset of the 384 cells (every combination of any two factors appears), 9 cells, about
+a minute; TAICHIDEM_DIGESTS=3 a strength-3 one (any three factors, 20 cells), TAICHIDEM_DIGESTS=all
+all 384. Bitwise equality is asserted on the kind of machine
 the digests were recorded on (CPU architecture and vector extensions, Taichi version: the
 compiled code differs with them); elsewhere the states are compared to rounding-level
 tolerances instead."""
@@ -107,15 +108,17 @@ def recorded():
 
 
 ALL = cells()
-CHOSEN = range(len(ALL)) if os.environ.get("TAICHIDEM_DIGESTS") == "all" else covering(ALL)
+_WHICH = os.environ.get("TAICHIDEM_DIGESTS", "2")
+CHOSEN = range(len(ALL)) if _WHICH == "all" else covering(ALL, 3 if _WHICH == "3" else 2)
 
 
-def test_the_covering_subset_covers_every_three_factors():
-    chosen = [ALL[k] for k in covering(ALL)]
-    for group in itertools.combinations(FACTORS, 3):
+@pytest.mark.parametrize("strength, most", [(2, 10), (3, 24)])
+def test_the_covering_subsets_cover_every_combination(strength, most):
+    chosen = [ALL[k] for k in covering(ALL, strength)]
+    for group in itertools.combinations(FACTORS, strength):
         seen = {tuple(c[k] for k in group) for c in chosen}
         assert len(seen) == np.prod([len(FACTORS[k]) for k in group]), group
-    assert len(chosen) <= 24
+    assert len(chosen) <= most
 
 
 def test_the_three_kernel_paths_give_the_same_digests():
