@@ -412,14 +412,22 @@ class Frames(Observer):
         return False
 
 
-class HistoryRows(Observer):
-    """A history.csv row every `every` steps and at the phase's end; a non-finite state stops the run."""
+class _Periodic(Observer):
+    """Due every `every` steps of the phase."""
 
-    def __init__(self, every: int, phase_name: str):
-        self.every, self.phase_name = every, phase_name
+    def __init__(self, every: int):
+        self.every = every
 
     def due(self, done):
         return (done // self.every + 1) * self.every
+
+
+class HistoryRows(_Periodic):
+    """A history.csv row every `every` steps and at the phase's end; a non-finite state stops the run."""
+
+    def __init__(self, every: int, phase_name: str):
+        super().__init__(every)
+        self.phase_name = phase_name
 
     def observe(self, run, done, total):
         if done % self.every == 0 or done == total:
@@ -430,14 +438,12 @@ class HistoryRows(Observer):
         return False
 
 
-class RestCheck(Observer):
+class RestCheck(_Periodic):
     """Every `every` steps of an until-rest phase: the phase ends when its mass is at rest."""
 
     def __init__(self, every: int, phase):
-        self.every, self.phase = every, phase
-
-    def due(self, done):
-        return (done // self.every + 1) * self.every
+        super().__init__(every)
+        self.phase = phase
 
     def observe(self, run, done, total):
         return self.phase.until == "rest" and done % self.every == 0 and run.mass_at_rest(self.phase)

@@ -142,8 +142,8 @@ class Simulation:
         up = {name: getattr(b, name) for name in ("x", "v", "omega", "phi", "radius", "mass", "inertia",
                                                    "compliance", "shear_ratio", "cluster")}
         free = ~b.fixed  # a fixed grain: no inverse mass or inertia, so no force moves it (gravity neither)
-        up.update(inv_mass=free / b.mass, inv_inertia=free / b.inertia, rebuild=np.ones(1), bad=np.full(1, cfg.n),
-                  deep=np.full(1, cfg.n), v=b.v * free[:, None], omega=b.omega * free)
+        up.update(inv_mass=free / b.mass, inv_inertia=free / b.inertia, rebuild=np.ones(1), **self._clear_flags(),
+                  v=b.v * free[:, None], omega=b.omega * free)
         if not cfg.rotation:  # rotation off: no spin at all, not even an initial one
             up["omega"] = np.zeros(cfg.n)
         if cfg.n_walls:
@@ -360,29 +360,24 @@ class Simulation:
         w = -1 - j[~pp]
         wp, wn = self.bodies.wall_point, self.bodies.wall_normal
         overlap[~pp] = R[i[~pp]] - np.einsum("ij,ij->i", x[i[~pp]] - wp[w], wn[w]) if len(w) else 0.0
-        hist = {nm: f[nm][i, cols] for nm in c_hist}
-        out = {"i": i, "j": j, "overlap": overlap, "bonded": np.zeros(len(i), dtype=bool)}
+        forces = ("c_fn", "c_fs", "b_fn", "b_fs")  # reported as normal_force and shear_force
+        tables = [{"i": i, "j": j, "overlap": overlap, "bonded": np.zeros(len(i), dtype=bool),
+                   "normal_force": f["c_fn"][i, cols],
+                   "shear_force": f["c_fs"][i, cols] if cfg.friction else np.zeros(len(i)),
+                   **{nm: f[nm][i, cols] for nm in c_hist if nm not in forces}}]
         if cfg.bonds:
             br, bcol = np.nonzero(np.arange(cfg.bond_slots)[None, :] < f["b_count"][:, None])
             bj = f["b_j"][br, bcol]
             keep = bj > br  # each member lists the bond: once, by the lower index
             br, bcol, bj = br[keep], bcol[keep], bj[keep]
-            nb, nc = len(br), len(i)
-            hist = {nm: np.concatenate([v, np.full(nb, np.nan)]) for nm, v in hist.items()}
-            hist.update({nm: np.concatenate([np.full(nc, np.nan), f[nm][br, bcol]]) for nm in b_hist})
-            out = {"i": np.concatenate([i, br]), "j": np.concatenate([j, bj]),
-                   "overlap": np.concatenate([overlap,
-                                              f["b_length"][br, bcol] - np.linalg.norm(x[bj] - x[br], axis=1)]),
-                   "bonded": np.concatenate([out["bonded"], np.ones(nb, dtype=bool)])}
-        bonded = out["bonded"]
-        fn, fs = np.zeros(len(bonded)), np.zeros(len(bonded))
-        fn[~bonded], fn[bonded] = hist["c_fn"][~bonded], hist.get("b_fn", fn)[bonded]
-        if cfg.friction:
-            fs[~bonded] = hist["c_fs"][~bonded]
-        if cfg.bonds:
-            fs[bonded] = hist["b_fs"][bonded]
-        return {**out, "i": out["i"].astype(np.int64), "j": out["j"].astype(np.int64), "normal_force": fn,
-                "shear_force": fs, **{nm: v for nm, v in hist.items() if nm not in ("c_fn", "c_fs", "b_fn", "b_fs")}}
+            tables.append({"i": br, "j": bj, "overlap": f["b_length"][br, bcol] - np.linalg.norm(x[bj] - x[br], axis=1),
+                           "bonded": np.ones(len(br), dtype=bool), "normal_force": f["b_fn"][br, bcol],
+                           "shear_force": f["b_fs"][br, bcol],
+                           **{nm: f[nm][br, bcol] for nm in b_hist if nm not in forces}})
+        keys = dict.fromkeys(k for t in tables for k in t)  # a table lacking a history field: NaN there
+        out = {k: np.concatenate([t.get(k, np.full(len(t["i"]), np.nan)) for t in tables]) for k in keys}
+        out["i"], out["j"] = out["i"].astype(np.int64), out["j"].astype(np.int64)
+        return out
 
     def _read(self, names) -> dict:
         """Fields as float64 (ints stay ints) numpy arrays."""

@@ -31,7 +31,6 @@ class Fields:
         self._vectors = set()
         self._transfer = {}  # (direction, names) -> kernel
         self.nbytes = 0  # bytes allocated: state, its backup, model data, scratch, grid
-        words = 0  # 4-byte elements allocated
         for fd in self.table:
             dtype, shape = types[fd.kind], layout.shape(fd, cfg)
             for nm in (fd.name, "bak_" + fd.name) if fd.role == "state" else (fd.name,):
@@ -39,14 +38,13 @@ class Fields:
                 fb.dense(ti.ij if len(shape) == 2 else ti.i, shape).place(f)
                 setattr(self, nm, f)
                 self.nbytes += int(np.prod(shape)) * (2 if fd.vec else 1) * (8 if dtype == ti.f64 else 4)
-                words += 0 if dtype == ti.f64 else int(np.prod(shape)) * (2 if fd.vec else 1)
             if fd.vec:
                 self._vectors.add(fd.name)
             if fd.role != "scratch":
                 self.names.append(fd.name)
                 np_dtype = np.int32 if fd.kind == "i32" else (np.float32 if dtype == ti.f32 else np.float64)
                 self.layout[fd.name] = (np_dtype, tuple(shape) + ((2,) if fd.vec else ()))
-        if words % 2:  # an even count of 4-byte elements (see the note above)
+        if layout.needs_pad(cfg):  # an even count of 4-byte elements (see the note above)
             fb.dense(ti.i, (1,)).place(ti.field(ti.i32))
             self.nbytes += 4
         self._tree = fb.finalize()

@@ -97,7 +97,11 @@ def nbytes(field: Field, cfg) -> int:
     return size * (2 if field.vec else 1) * width(field, cfg) * (2 if field.role == "state" else 1)
 
 
+def needs_pad(cfg) -> bool:
+    """Whether the fields hold an odd number of 4-byte elements (fields.Fields then adds one)."""
+    return sum(nbytes(fd, cfg) for fd in fields(cfg)) % 8 != 0
+
+
 def field_bytes(cfg) -> int:
     """Bytes of all the fields of a Config (or of anything with its attributes), without allocating."""
-    total = sum(nbytes(fd, cfg) for fd in fields(cfg))
-    return total + (4 if total % 8 else 0)  # fields.Fields pads to an even count of 4-byte elements
+    return sum(nbytes(fd, cfg) for fd in fields(cfg)) + (4 if needs_pad(cfg) else 0)
