@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from . import builder
-from .errors import ArchError, Interrupted, RenderError, SceneError
+from .errors import ArchError, Interrupted, JobFailed, RenderError, SceneError
 from .render import check_frame_size, check_vulkan
 from .scene import Scene, load_scene
 
@@ -50,6 +50,18 @@ def _parser():
     st.add_argument("scene", nargs="?", help="study this scene's material and particle size (default: the paper's)")
     st.add_argument("--quick", action="store_true", help="a few settings, about a minute (the CI smoke test)")
     st.add_argument("--out", default=str(Path("outputs") / "study"), help="output folder (default outputs/study)")
+    _workers(st)
+    sw = sub.add_parser("sweep", help="run a scene over many parameter values, each run its own process, on Dask")
+    sw.add_argument("scene", help="a scene .toml file (with a [sweep] table, or give --vary)")
+    sw.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
+                    help="values to run (TOML each), e.g. --vary contact.friction=0.05,0.3; repeat for more keys")
+    sw.add_argument("--zip", action="store_true", help="run the i-th values of every --vary together "
+                    "(default: every combination)")
+    sw.add_argument("--seeds", type=int, help="seeds per variation ([simulation] seed, +1, +2, ...; default 1)")
+    _workers(sw)
+    sw.add_argument("--out", help="output folder (default outputs/<scene name>_sweep)")
+    sw.add_argument("--overwrite", action="store_true", help="replace run folders that hold another scene's run")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
     ex = sub.add_parser("export", help="write the scene as a LAMMPS input deck and data file "
                         "(`export lammps SCENE`), to run it with LAMMPS and MPI")
     ex.add_argument("what", choices=["lammps"])
@@ -61,6 +73,13 @@ def _parser():
     c.add_argument("run_b")
     c.add_argument("--out", default="outputs", help="where comparison.md goes (default outputs/)")
     return p
+
+
+def _workers(p):
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, metavar="N", help="Dask workers on this machine (default one per core)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://HOST:8786 "
+                   "(its workers must see the same files)")
 
 
 def _prepare(args) -> tuple[Scene, builder.Bodies, list]:
@@ -307,6 +326,29 @@ def _probe_tension(run: Path) -> float | None:
         return None
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import parse_vary, sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise SceneError("--workers", str(args.workers), "must be >= 1", "give the number of workers, e.g. 2")
+    t0 = time.perf_counter()
+    res = sweep(args.scene, parse_vary(args.vary), "zip" if args.zip else None, args.seeds, args.out,
+                workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite, progress=not args.quiet)
+    rows = res["rows"]
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "failed", "interrupted")}
+    for r in rows:
+        if r["status"] == "failed":
+            print(f"failed: {r['run']}: {r['error']}")
+    print(f"{counts['ok']} ok ({sum(bool(r['reused']) for r in rows)} from earlier), {counts['failed']} failed, "
+          f"{res['runs'] - counts['ok'] - counts['failed']} not done, in {time.perf_counter() - t0:.0f} s; "
+          f"written {res['csv']}")
+    if res["interrupted"]:
+        print("taichidem: interrupted; run the same command again to continue (finished runs are kept, "
+              "interrupted ones resume from their checkpoints)", file=sys.stderr)
+        return 130
+    return 1 if counts["failed"] else 0
+
+
 def cmd_export(args) -> int:
     from .export import lammps_deck
 
@@ -328,7 +370,10 @@ def cmd_study(args) -> int:
     plan = study.QUICK if args.quick else study.FULL
     scene = load_scene(args.scene) if args.scene else None
     t0 = time.perf_counter()
-    rows = study.sweep(plan, progress=lambda line: print(line, flush=True), scene=scene)
+    if args.workers is not None and args.workers < 1:
+        raise SceneError("--workers", str(args.workers), "must be >= 1", "give the number of workers, e.g. 2")
+    rows = study.sweep(plan, progress=lambda line: print(line, flush=True), scene=scene, workers=args.workers,
+                       scheduler=args.scheduler, work_dir=Path(args.out) / "jobs")
     paths = study.write(rows, args.out)
     print(paths["md"].read_text())
     print(f"{len(rows)} settings in {time.perf_counter() - t0:.0f} s; written {paths['csv']}, {paths['md']}, "
@@ -343,14 +388,14 @@ def main(argv=None) -> int:
         return int(e.code or 0)
     try:
         return {"run": cmd_run, "check": cmd_check, "compare": cmd_compare, "study": cmd_study,
-                "export": cmd_export}[args.command](args)
+                "export": cmd_export, "sweep": cmd_sweep}[args.command](args)
     except SceneError as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (ArchError, RenderError) as e:
         print(f"taichidem: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except FloatingPointError as e:  # the run blew up: say where, no traceback
+    except (FloatingPointError, JobFailed) as e:  # a run blew up (say where, no traceback), a study's job failed
         print(f"taichidem: error: {e}", file=sys.stderr)
         return 1
     except Interrupted as e:  # Ctrl-C, SIGTERM, SIGHUP: a checkpoint was written

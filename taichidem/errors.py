@@ -46,3 +46,8 @@ class Interrupted(KeyboardInterrupt):
 class RenderError(RuntimeError):
     """Rendering was asked for but cannot run here (no Vulkan), or a movie could not be made. The
     message is one line with the fix. (taichidem.render re-exports it: the same class.)"""
+
+
+class JobFailed(RuntimeError):
+    """A job of a study (taichidem.runner) failed or was interrupted: the message is one line,
+    with the job's log file."""

@@ -342,7 +342,8 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
         if state is None:
             prepare_folder(out, scene, overwrite)
             state_id = uuid.uuid4().hex
-            write_atomic(out / "run.json", json.dumps({"run_id": state_id, "scene": scene.name}, indent=1) + "\n")
+            write_atomic(out / "run.json", json.dumps({"run_id": state_id, "scene": scene.name,
+                                                       "scene_digest": scene.digest}, indent=1) + "\n")
         else:
             out.mkdir(parents=True, exist_ok=True)
     run = _Run(sim, out, progress, state)
@@ -683,6 +684,7 @@ class _Run:
         steps = sim.steps - self.steps0
         summary["particle_steps_per_s"] = sim.config.n * steps / sim.step_wall_s if sim.step_wall_s else 0.0
         summary["resumed"] = self.resumed
+        summary["scene_digest"] = scene.digest  # which scene (overrides applied) this is the result of
         if out is not None:
             text = io.StringIO(newline="")
             w = csv.writer(text)

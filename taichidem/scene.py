@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
+import json
 import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional, Union
+from typing import Any, Literal, Optional, Union
 
 from . import shapes as shape_library
 from .errors import SceneError
@@ -219,6 +221,35 @@ class OutputSection:
                 if not (x1 > x0 and y1 > y0):
                     err(key, f"must be [[x0, y0], [x1, y1]] with x1 > x0, y1 > y0 (got {v})",
                         "give the rectangle to film, in m")
+
+
+@dataclass(frozen=True)
+class SweepSection:
+    """A sweep file's variations (`taichidem sweep FILE`; `taichidem run FILE` runs the base scene):
+    each key of `vary` is a scene value as `--set` names it (section.key, arrays indexed from 0),
+    its value the list of values it takes; `mode` "product" runs every combination, "zip" the
+    i-th value of every key together; each variation runs with `seeds` seeds ([simulation] seed,
+    then +1, +2, ...)."""
+
+    vary: dict[str, Any] = field(default_factory=dict)
+    mode: Literal["product", "zip"] = "product"
+    seeds: int = 1
+
+    def _check(self, err):
+        if not self.vary:
+            err("vary", "is empty", 'add the values to vary, e.g. vary = {"contact.friction" = [0.05, 0.5]}')
+        for key, values in self.vary.items():
+            if "." not in key:
+                err(f"vary.{key}", "does not name a scene value", 'write it as section.key, e.g. "contact.friction"')
+            if not isinstance(values, list) or not values:
+                err(f"vary.{key}", f"must be a non-empty list of values (got {values!r})",
+                    f'e.g. "{key}" = [0.05, 0.3]')
+        if self.mode == "zip" and len({len(v) for v in self.vary.values()}) > 1:
+            err("vary", "lists of different lengths with mode = \"zip\" ("
+                + ", ".join(f"{k}: {len(v)}" for k, v in self.vary.items()) + ")",
+                "give every key as many values, or use mode = \"product\"")
+        if not 1 <= self.seeds <= 100000:
+            err("seeds", f"must be in [1, 100000] (got {self.seeds})", "use e.g. 3")
 
 
 @dataclass(frozen=True)
@@ -445,6 +476,7 @@ SECTIONS = {  # TOML table -> (dataclass, is an array of tables)
     "generators": (Generator, True),
     "phases": (Phase, True),
     "shapes": (Shape, True),
+    "sweep": (SweepSection, False),
 }
 
 
@@ -466,6 +498,7 @@ class Scene:
     generators: tuple[Generator, ...] = ()
     phases: tuple[Phase, ...] = ()
     shapes: tuple[Shape, ...] = ()
+    sweep: Optional[SweepSection] = None  # a sweep file's variations (not part of the scene a run runs)
     raw: dict = field(default_factory=dict, compare=False, repr=False)  # the input, for checkpoints
 
     @staticmethod
@@ -500,6 +533,13 @@ class Scene:
         scene = Scene(name=name, source=source, raw={"name": name, **d}, **kwargs)
         scene._cross_check()
         return scene
+
+    @property
+    def digest(self) -> str:
+        """A fingerprint of what a run of this scene computes: the SHA-256 of its values (as read,
+        overrides applied; its [sweep] table left out), in a canonical form."""
+        raw = {k: v for k, v in self.raw.items() if k != "sweep"}
+        return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
 
     def with_overrides(self, overrides: list[str]) -> "Scene":
         """A new scene with `section.key=value` overrides (value parsed as TOML, else a string)."""
@@ -640,6 +680,8 @@ def _positive(err, obj, *names):
 
 def _type_name(tp) -> str:
     origin = typing.get_origin(tp)
+    if tp is Any:
+        return "any TOML value"
     if tp is float:
         return "a number"
     if tp is int:
@@ -669,6 +711,8 @@ class _Bad(Exception):
 def _coerce(tp, v):
     """Return v converted to annotation tp, or raise _Bad."""
     origin = typing.get_origin(tp)
+    if tp is Any:
+        return v
     if tp is float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise _Bad

@@ -25,6 +25,7 @@ so a dt sweep only resets the state.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import math
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from . import builder
-from .errors import SceneError
+from .errors import JobFailed, SceneError
 from .scene import Scene
 
 SOIL = {"name": "soil", "density": 1909.9, "young_modulus": 4.0e6, "poisson_ratio": 0.28}  # paper Table 4.1
@@ -290,46 +291,100 @@ COLUMNS = ["normal", "integrator", "precision", "dt_fraction", "dt_s", "impact_o
            "collapse_particle_steps_per_s", "impact_wall_s", "column_wall_s"]
 
 
-def sweep(plan: dict, progress=print, scene: Scene | None = None) -> list[dict]:
-    """Every setting of the plan; rows with COLUMNS. Errors are relative unless named _R (in radii).
-    scene: study its material and particle size (`specimen`) instead of the paper's."""
+def settle_job(normal: str, count: int, specimen: dict, path: str) -> dict:
+    """A job (runner.call, its own process): the collapse's settled state for a law, to `path` (npz)."""
     from .simulation import init_taichi
 
-    sp = PAPER if scene is None else specimen(scene)
+    init_taichi("cpu", "f64")
+    np.savez(path, **settle(normal, count, _specimen_from(specimen)))
+    return {"path": path}
 
+
+def group_job(normal: str, integrator: str, precision: str, plan: dict, specimen: dict, settled: str) -> list:
+    """A job (its own process): every dt fraction of one (law, integrator, precision); the rows
+    with the collapse's final state (`_x`, `_height`, `_runout`) for the comparison across groups."""
+    from .simulation import init_taichi
+
+    sp = _specimen_from(specimen)
+    init_taichi("cpu", precision)
+    with np.load(settled) as z:
+        start = dict(z)
+    imp = _Problem(_impact_scene(normal, integrator, precision, sp), sp)
+    col = _Problem(_column_scene(normal, integrator, precision, sp=sp), sp)
+    coll = _Collapse(_collapse_scene(normal, integrator, precision, plan["count"], sp), start, plan["duration"], sp)
+    own, hertz = impact_theory(normal, sp=sp), impact_theory(normal, hertz=True, sp=sp)
+    crit = coll.crit  # one dt for all three: the damped estimate the paper's scenes get
     rows = []
-    settled = {normal: None for normal in plan["normals"]}
-    for precision in plan["precisions"]:  # Taichi re-initialises per precision: group by it
-        init_taichi("cpu", precision)
-        for normal, integrator in itertools.product(plan["normals"], plan["integrators"]):
-            if settled[normal] is None:
-                init_taichi("cpu", "f64")
-                settled[normal] = settle(normal, plan["count"], sp)
-                init_taichi("cpu", precision)
-            imp = _Problem(_impact_scene(normal, integrator, precision, sp), sp)
-            col = _Problem(_column_scene(normal, integrator, precision, sp=sp), sp)
-            coll = _Collapse(_collapse_scene(normal, integrator, precision, plan["count"], sp), settled[normal],
-                             plan["duration"], sp)
-            own, hertz = impact_theory(normal, sp=sp), impact_theory(normal, hertz=True, sp=sp)
-            crit = coll.crit  # one dt for all three: the damped estimate the paper's scenes get
-            for frac in plan["fractions"]:
-                dt = frac * crit
-                r = run_impact(imp, dt, own["time"])
-                t_imp = r["step_wall_s"]
-                cr = run_column(col, dt, normal)
-                cl = coll.run(dt)
-                rows.append({"normal": normal, "integrator": integrator, "precision": precision, "dt_fraction": frac,
-                             "dt_s": dt,
-                             **{f"impact_{k}_error": abs(r[k] - own[k]) / own[k] for k in ("overlap", "force", "time",
-                                                                                          "rebound")},
-                             "impact_force_vs_hertz": r["force"] / hertz["force"] - 1.0,
-                             "column_overlap_error": cr["column_error"], "column_wall_s": cr["step_wall_s"],
-                             "_x": cl["x"], "_height": cl["height"], "_runout": cl["runout"],
-                             "collapse_wall_s": cl["step_wall_s"],
-                             "collapse_particle_steps_per_s": cl["n"] * cl["steps"] / max(cl["step_wall_s"], 1e-12),
-                             "impact_wall_s": t_imp})
-                progress(f"{normal:6s} {integrator:6s} {precision} dt {frac:g} x critical: impact force error "
-                         f"{rows[-1]['impact_force_error']:.2e}, column {cr['column_error']:.2e}")
+    for frac in plan["fractions"]:
+        dt = frac * crit
+        r = run_impact(imp, dt, own["time"])
+        cr = run_column(col, dt, normal)
+        cl = coll.run(dt)
+        rows.append({"normal": normal, "integrator": integrator, "precision": precision, "dt_fraction": frac,
+                     "dt_s": dt,
+                     **{f"impact_{k}_error": abs(r[k] - own[k]) / own[k] for k in ("overlap", "force", "time",
+                                                                                  "rebound")},
+                     "impact_force_vs_hertz": r["force"] / hertz["force"] - 1.0,
+                     "column_overlap_error": cr["column_error"], "column_wall_s": cr["step_wall_s"],
+                     "_x": cl["x"].tolist(), "_height": cl["height"], "_runout": cl["runout"],
+                     "collapse_wall_s": cl["step_wall_s"],
+                     "collapse_particle_steps_per_s": cl["n"] * cl["steps"] / max(cl["step_wall_s"], 1e-12),
+                     "impact_wall_s": r["step_wall_s"]})
+    return rows
+
+
+def _specimen_from(d: dict) -> Specimen:
+    """A Specimen from its JSON form (dataclasses.asdict; lists back to tuples)."""
+    shapes = d["shapes"] if isinstance(d["shapes"], dict) else tuple(d["shapes"])
+    return Specimen(**{**d, "shapes": shapes, "shape_library": tuple(d["shape_library"])})
+
+
+def sweep(plan: dict, progress=print, scene: Scene | None = None, workers: int | None = None,
+          scheduler: str | None = None, work_dir=None, bar: bool = False) -> list[dict]:
+    """Every setting of the plan; rows with COLUMNS. Errors are relative unless named _R (in radii).
+    scene: study its material and particle size (`specimen`) instead of the paper's. The settings
+    run through the sweep runner (runner.run_jobs: each (law, integrator, precision) its own process,
+    on `workers` or a Dask `scheduler`), after one settle per law; their logs and the settled
+    states go in work_dir (default a temporary folder)."""
+    import dataclasses
+    import tempfile
+
+    from .runner import run_jobs
+
+    sp = PAPER if scene is None else specimen(scene)
+    spec = dataclasses.asdict(sp)
+    with contextlib.ExitStack() as stack:
+        work = Path(work_dir) if work_dir else Path(stack.enter_context(tempfile.TemporaryDirectory()))
+        work.mkdir(parents=True, exist_ok=True)
+        results = {}
+
+        def done(job, outcome):
+            if outcome["status"] != "ok":
+                raise JobFailed(f"study job {job['name']} {outcome['status']}: {outcome.get('error', '')} "
+                                f"(its log: {job['log']})")
+            results[job["name"]] = outcome["result"]
+            if job["func"].endswith("group_job"):
+                def listed(key, fmt=".1e"):
+                    return ", ".join(format(r[key], fmt) for r in outcome["result"])
+
+                progress(f"{job['name']}: impact force error {listed('impact_force_error')}; column "
+                         f"{listed('column_overlap_error')} (dt {listed('dt_fraction', 'g')} x critical)")
+
+        def job(name, func, **kwargs):
+            return {"name": name, "func": f"taichidem.study:{func}", "kwargs": kwargs,
+                    "log": str((work / f"{name}.log").resolve())}
+
+        settled = {n: str((work / f"settled_{n}.npz").resolve()) for n in plan["normals"]}
+        plan_json = {k: list(v) if isinstance(v, tuple) else v for k, v in plan.items()}
+        run_jobs([job(f"settle_{n}", "settle_job", normal=n, count=plan["count"], specimen=spec, path=settled[n])
+                  for n in plan["normals"]], done, workers, scheduler, progress=bar, what="settles")
+        groups = list(itertools.product(plan["precisions"], plan["normals"], plan["integrators"]))
+        run_jobs([job(f"{n}_{i}_{p}", "group_job", normal=n, integrator=i, precision=p, plan=plan_json,
+                      specimen=spec, settled=settled[n]) for p, n, i in groups], done, workers, scheduler,
+                 progress=bar, what="settings")
+    rows = [r for p, n, i in groups for r in results[f"{n}_{i}_{p}"]]
+    for r in rows:
+        r["_x"] = np.array(r["_x"])
     # the collapse against the finest-dt f64 run of the same law and integrator
     for normal, integrator in itertools.product(plan["normals"], plan["integrators"]):
         group = [r for r in rows if r["normal"] == normal and r["integrator"] == integrator]
