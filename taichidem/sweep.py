@@ -144,6 +144,8 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
           overwrite: bool = False, progress: bool = True, echo=print) -> dict:
     """Run the sweep; returns {"rows": [...], "csv": path, "interrupted": bool}. vary/mode/seeds:
     from the command line, else the scene file's [sweep] table."""
+    if seeds is not None and seeds < 1:
+        raise SceneError("--seeds", str(seeds), "must be >= 1", "give the number of seeds per variation")
     scene = load_scene(scene_path)
     spec = scene.sweep
     if not vary:
@@ -152,8 +154,6 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
                              "pass --vary section.key=v1,v2 or add a [sweep] table with vary = {...}")
         vary, mode, seeds = dict(spec.vary), mode or spec.mode, seeds or spec.seeds
     mode, seeds = mode or "product", seeds or 1
-    if seeds < 1:
-        raise SceneError("--seeds", str(seeds), "must be >= 1", "give the number of seeds per variation")
     runs = plan(scene, vary, mode, seeds)
     out = Path(out) if out else Path("outputs") / f"{scene.name}_sweep"
     digests, refused = {}, {}
