@@ -55,6 +55,8 @@ def _parser():
     sw.add_argument("scene", help="a scene .toml file (with a [sweep] table, or give --vary)")
     sw.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
                     help="values to run (TOML each), e.g. --vary contact.friction=0.05,0.3; repeat for more keys")
+    sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a scene value in every run, e.g. --set phases.1.duration=0.5")
     sw.add_argument("--zip", action="store_true", help="run the i-th values of every --vary together "
                     "(default: every combination)")
     sw.add_argument("--seeds", type=int, help="seeds per variation ([simulation] seed, +1, +2, ...; default 1)")
@@ -329,10 +331,8 @@ def _probe_tension(run: Path) -> float | None:
 def cmd_sweep(args) -> int:
     from .sweep import parse_vary, sweep
 
-    if args.workers is not None and args.workers < 1:
-        raise SceneError("--workers", str(args.workers), "must be >= 1", "give the number of workers, e.g. 2")
     t0 = time.perf_counter()
-    res = sweep(args.scene, parse_vary(args.vary), "zip" if args.zip else None, args.seeds, args.out,
+    res = sweep(args.scene, parse_vary(args.vary), "zip" if args.zip else None, args.seeds, args.out, args.set,
                 workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite, progress=not args.quiet)
     rows = res["rows"]
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "failed", "interrupted")}
@@ -370,8 +370,6 @@ def cmd_study(args) -> int:
     plan = study.QUICK if args.quick else study.FULL
     scene = load_scene(args.scene) if args.scene else None
     t0 = time.perf_counter()
-    if args.workers is not None and args.workers < 1:
-        raise SceneError("--workers", str(args.workers), "must be >= 1", "give the number of workers, e.g. 2")
     rows = study.sweep(plan, progress=lambda line: print(line, flush=True), scene=scene, workers=args.workers,
                        scheduler=args.scheduler, work_dir=Path(args.out) / "jobs")
     paths = study.write(rows, args.out)

@@ -98,6 +98,13 @@ def _dask_job(job: dict, stop_name: str) -> dict:
     return call(job["func"], job["kwargs"], job["log"], stop=Event(stop_name))
 
 
+def check_workers(workers: int | None):
+    from .errors import SceneError
+
+    if workers is not None and workers < 1:
+        raise SceneError("--workers", str(workers), "must be >= 1", "give the number of workers, e.g. 2")
+
+
 @contextlib.contextmanager
 def client(workers: int | None = None, scheduler: str | None = None):
     """A Dask client: connected to `scheduler`, or to a new LocalCluster of `workers` workers (one
@@ -106,13 +113,15 @@ def client(workers: int | None = None, scheduler: str | None = None):
 
     from distributed import Client, LocalCluster
 
+    from .errors import SceneError
+
+    check_workers(workers)
+
     logging.getLogger("distributed").setLevel(logging.ERROR)  # its start-up chatter; errors still show
     if scheduler:
         try:
             c = Client(scheduler, timeout="20s")
         except (OSError, TimeoutError) as e:
-            from .errors import SceneError
-
             raise SceneError("--scheduler", scheduler, f"cannot be reached ({e})",
                              "start it first (dask scheduler; dask worker ADDRESS) or check the address") from None
         with c:
@@ -134,7 +143,7 @@ def run_jobs(jobs: list[dict], on_done, workers: int | None = None, scheduler: s
 
     if not jobs:
         return
-    with client(workers, scheduler) as c:
+    with client(workers, scheduler) as c, _stop_signals():
         stop_name = f"taichidem-stop-{uuid.uuid4().hex}"
         stop = Event(stop_name, client=c)
         futures = {c.submit(_dask_job, j, stop_name, key=f"{j['name']}-{uuid.uuid4().hex}", pure=False): j
@@ -161,6 +170,26 @@ def run_jobs(jobs: list[dict], on_done, workers: int | None = None, scheduler: s
             raise
         finally:
             bar.close()
+
+
+@contextlib.contextmanager
+def _stop_signals():
+    """SIGTERM and SIGHUP (a batch system's or a closed terminal's stop) act as Ctrl-C does."""
+    import threading
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    names = [nm for nm in ("SIGTERM", "SIGHUP") if hasattr(signal, nm)]
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {nm: signal.signal(getattr(signal, nm), interrupt) for nm in names}
+    try:
+        yield
+    finally:
+        for nm, h in old.items():
+            signal.signal(getattr(signal, nm), h)
 
 
 def _main():

@@ -33,9 +33,10 @@ class Run:
     name: str
     values: dict
     seed: int
+    base: tuple = ()  # `--set` overrides of every run, first
 
     def overrides(self) -> list[str]:
-        return [f"{k}={toml_value(v)}" for k, v in self.values.items()] + [f"simulation.seed={self.seed}"]
+        return [*self.base, *(f"{k}={toml_value(v)}" for k, v in self.values.items()), f"simulation.seed={self.seed}"]
 
 
 def toml_value(v) -> str:
@@ -82,7 +83,7 @@ def slug(v) -> str:
     return (s if text.startswith("-") else s.lstrip("-"))[:40] or "x"  # a minus sign stays
 
 
-def plan(scene: Scene, vary: dict, mode: str = "product", seeds: int = 1) -> list[Run]:
+def plan(scene: Scene, vary: dict, mode: str = "product", seeds: int = 1, base: list[str] = ()) -> list[Run]:
     """Every run of the sweep, in order; each variation's scene is checked here (a value the scene
     refuses is refused now, naming its key, before anything runs)."""
     keys = list(vary)
@@ -103,7 +104,8 @@ def plan(scene: Scene, vary: dict, mode: str = "product", seeds: int = 1) -> lis
         for s in range(seeds):
             seed = base_seed + s
             label = "_".join(f"{short[key]}={slug(v)}" for key, v in values.items())
-            runs.append(Run(f"{len(runs):03d}_{label}" + (f"_seed={seed}" if seeds > 1 else ""), values, seed))
+            name = f"{len(runs):03d}_{label}" + (f"_seed={seed}" if seeds > 1 else "")
+            runs.append(Run(name, values, seed, tuple(base)))
     return runs
 
 
@@ -140,10 +142,13 @@ def folder_state(folder: Path, digest: str) -> str:
 
 
 def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, seeds: int | None = None,
-          out: str | None = None, workers: int | None = None, scheduler: str | None = None,
+          out: str | None = None, base: list[str] = (), workers: int | None = None, scheduler: str | None = None,
           overwrite: bool = False, progress: bool = True, echo=print) -> dict:
     """Run the sweep; returns {"rows": [...], "csv": path, "interrupted": bool}. vary/mode/seeds:
-    from the command line, else the scene file's [sweep] table."""
+    from the command line, else the scene file's [sweep] table; base: `--set` overrides for every run."""
+    from .runner import check_workers, run_jobs
+
+    check_workers(workers)
     if seeds is not None and seeds < 1:
         raise SceneError("--seeds", str(seeds), "must be >= 1", "give the number of seeds per variation")
     scene = load_scene(scene_path)
@@ -154,7 +159,9 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
                              "pass --vary section.key=v1,v2 or add a [sweep] table with vary = {...}")
         vary, mode, seeds = dict(spec.vary), mode or spec.mode, seeds or spec.seeds
     mode, seeds = mode or "product", seeds or 1
-    runs = plan(scene, vary, mode, seeds)
+    if base:
+        scene = scene.with_overrides(list(base))
+    runs = plan(scene, vary, mode, seeds, list(base))
     out = Path(out) if out else Path("outputs") / f"{scene.name}_sweep"
     digests, refused = {}, {}
     for r in runs:  # each run's scene, checked before anything runs: one it refuses is a failed row
@@ -203,19 +210,13 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
         write_table(csv_path, [rows[n] for n in by_name if n in rows], list(vary))
 
     interrupted = False
-    from .runner import run_jobs
-
     try:
-        run_jobs(jobs, done, workers=workers,
-                 scheduler=scheduler, progress=progress)
+        run_jobs(jobs, done, workers=workers, scheduler=scheduler, progress=progress)
     except KeyboardInterrupt:
         interrupted = True
     ordered = [rows[n] for n in by_name if n in rows]
     write_table(csv_path, ordered, list(vary))
     return {"rows": ordered, "csv": csv_path, "interrupted": interrupted, "runs": len(runs)}
-
-
-LEAD = ["run", "seed", "status", "error", "reused"]
 
 
 def row(r: Run, status: str, summary: dict | None = None, error: str = "", reused: bool = False) -> dict:
