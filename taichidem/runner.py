@@ -98,6 +98,17 @@ def _dask_job(job: dict, stop_name: str) -> dict:
     return call(job["func"], job["kwargs"], job["log"], stop=Event(stop_name))
 
 
+def _reachable(address: str):
+    """Raise OSError at once when nothing listens at a tcp:// address (Dask itself would retry
+    until its timeout)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    u = urlsplit(address)
+    if u.scheme == "tcp" and u.hostname and u.port:
+        socket.create_connection((u.hostname, u.port), timeout=10).close()
+
+
 def check_workers(workers: int | None):
     from .errors import SceneError
 
@@ -120,6 +131,7 @@ def client(workers: int | None = None, scheduler: str | None = None):
     logging.getLogger("distributed").setLevel(logging.ERROR)  # its start-up chatter; errors still show
     if scheduler:
         try:
+            _reachable(scheduler)
             c = Client(scheduler, timeout="20s")
         except (OSError, TimeoutError) as e:
             raise SceneError("--scheduler", scheduler, f"cannot be reached ({e})",

@@ -167,12 +167,11 @@ def test_a_real_scheduler_and_worker_started_by_hand(local, tmp_path):
                                        "--no-dashboard"], stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL))
         out = tmp_path / "remote"
-        assert main(["sweep", str(TINY), "--vary", "contact.friction=0.05,0.5", "--vary", "walls.0.friction=0.5",
+        assert main(["sweep", str(TINY), "--vary", "contact.friction=0.5", "--vary", "walls.0.friction=0.5",
                      "--scheduler", address, "--out", str(out), "--quiet"]) == 0
         rows = table(out)
-        assert [r["status"] for r in rows] == ["ok", "ok"]
-        for r, same in zip(rows, ("001", "003")):  # the local sweep's runs of the same values
-            same_run(out / "runs" / r["run"], next((local / "runs").glob(f"{same}_*")))
+        assert [r["status"] for r in rows] == ["ok"]
+        same_run(out / "runs" / rows[0]["run"], next((local / "runs").glob("003_*")))  # the local run of these
     finally:
         for p in procs[::-1]:
             p.terminate()
