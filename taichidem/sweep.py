@@ -28,15 +28,14 @@ from .scene import Scene, apply_overrides, load_scene
 
 @dataclass(frozen=True)
 class Run:
-    """One run of a sweep: its folder name, the varied values (key -> value) and the seed."""
+    """One run of a sweep: its folder name, its scene file and the `--set` overrides it runs with,
+    and what sweep.csv shows of it (its varied values, its seed)."""
 
     name: str
+    scene: str
+    overrides: tuple
     values: dict
     seed: int
-    base: tuple = ()  # `--set` overrides of every run, first
-
-    def overrides(self) -> list[str]:
-        return [*self.base, *(f"{k}={toml_value(v)}" for k, v in self.values.items()), f"simulation.seed={self.seed}"]
 
 
 def toml_value(v) -> str:
@@ -105,7 +104,8 @@ def plan(scene: Scene, vary: dict, mode: str = "product", seeds: int = 1, base: 
             seed = base_seed + s
             label = "_".join(f"{short[key]}={slug(v)}" for key, v in values.items())
             name = f"{len(runs):03d}_{label}" + (f"_seed={seed}" if seeds > 1 else "")
-            runs.append(Run(name, values, seed, tuple(base)))
+            sets = (*base, *(f"{k}={toml_value(v)}" for k, v in values.items()), f"simulation.seed={seed}")
+            runs.append(Run(name, scene.source, sets, values, seed))
     return runs
 
 
@@ -144,9 +144,9 @@ def folder_state(folder: Path, digest: str) -> str:
 def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, seeds: int | None = None,
           out: str | None = None, base: list[str] = (), workers: int | None = None, scheduler: str | None = None,
           overwrite: bool = False, progress: bool = True, echo=print) -> dict:
-    """Run the sweep; returns {"rows": [...], "csv": path, "interrupted": bool}. vary/mode/seeds:
-    from the command line, else the scene file's [sweep] table; base: `--set` overrides for every run."""
-    from .runner import check_workers, run_jobs
+    """Run the sweep; returns `execute`'s dict. vary/mode/seeds: from the command line, else the
+    scene file's [sweep] table; base: `--set` overrides for every run."""
+    from .runner import check_workers
 
     check_workers(workers)
     if seeds is not None and seeds < 1:
@@ -163,12 +163,26 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
         scene = scene.with_overrides(list(base))
     runs = plan(scene, vary, mode, seeds, list(base))
     out = Path(out) if out else Path("outputs") / f"{scene.name}_sweep"
-    digests, refused = {}, {}
+    return execute(runs, out, list(vary), workers, scheduler, overwrite, progress, echo)
+
+
+def execute(runs: list[Run], out: Path, columns: list[str], workers: int | None = None, scheduler: str | None = None,
+            overwrite: bool = False, progress: bool = True, echo=print) -> dict:
+    """Run `runs` through the runner into out/runs/NAME/, skipping those already done; write
+    out/sweep.csv (`columns`: the keys of each run's values, shown first). Returns {"rows": [...],
+    "csv": path, "interrupted": bool, "runs": count}."""
+    from .runner import run_jobs
+
+    out = Path(out)
+    scenes, digests, refused = {}, {}, {}
     for r in runs:  # each run's scene, checked before anything runs: one it refuses is a failed row
         try:
-            raw = apply_overrides(scene.raw, r.overrides(), "--vary")
+            if r.scene not in scenes:
+                scenes[r.scene] = load_scene(r.scene)
+            sc = scenes[r.scene]
+            raw = apply_overrides(sc.raw, list(r.overrides), "--vary")
             raw.pop("sweep", None)
-            digests[r.name] = Scene.from_dict(raw, scene.name, scene.source).digest
+            digests[r.name] = Scene.from_dict(raw, sc.name, sc.source).digest
         except SceneError as e:
             refused[r.name] = str(e)
     states = {r.name: folder_state(out / "runs" / r.name, digests[r.name]) for r in runs if r.name in digests}
@@ -178,9 +192,7 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
                          f"folder{'s' if len(other) > 1 else ''} like it)",
                          "give another --out, or pass --overwrite to replace those runs")
     csv_path = out / "sweep.csv"
-    rows = {}
-    scene_abs = str(Path(scene_path).resolve())
-    jobs = []
+    rows, jobs = {}, []
     for r in runs:
         folder = out / "runs" / r.name
         if r.name in refused:
@@ -191,8 +203,8 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
             continue
         jobs.append({"name": r.name, "func": "taichidem.sweep:run_scene",
                      "log": str((out / "logs" / f"{r.name}.log").resolve()),
-                     "kwargs": {"scene": scene_abs, "overrides": r.overrides(), "out": str(folder.resolve()),
-                                "resume": states[r.name] == "interrupted"}})
+                     "kwargs": {"scene": str(Path(r.scene).resolve()), "overrides": list(r.overrides),
+                                "out": str(folder.resolve()), "resume": states[r.name] == "interrupted"}})
     out.mkdir(parents=True, exist_ok=True)
     reused = sum(r["reused"] for r in rows.values())
     if reused:
@@ -207,7 +219,7 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
             rows[r.name] = row(r, "failed", error=outcome["error"])
         else:
             rows[r.name] = row(r, "interrupted")
-        write_table(csv_path, [rows[n] for n in by_name if n in rows], list(vary))
+        write_table(csv_path, [rows[n] for n in by_name if n in rows], columns)
 
     interrupted = False
     try:
@@ -215,7 +227,7 @@ def sweep(scene_path: str, vary: dict | None = None, mode: str | None = None, se
     except KeyboardInterrupt:
         interrupted = True
     ordered = [rows[n] for n in by_name if n in rows]
-    write_table(csv_path, ordered, list(vary))
+    write_table(csv_path, ordered, columns)
     return {"rows": ordered, "csv": csv_path, "interrupted": interrupted, "runs": len(runs)}
 
 

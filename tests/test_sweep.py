@@ -115,7 +115,7 @@ def test_vary_values_and_run_names():
                    seeds=2)
     assert [r.name for r in runs] == ["000_friction=-1_shapes=el-T_seed=3", "001_friction=-1_shapes=el-T_seed=4",
                                       "002_friction=0.3_shapes=el-T_seed=3", "003_friction=0.3_shapes=el-T_seed=4"]
-    assert runs[1].overrides() == ["contact.friction=-1", 'generators.0.shapes=["el", "T"]', "simulation.seed=4"]
+    assert runs[1].overrides == ("contact.friction=-1", 'generators.0.shapes=["el", "T"]', "simulation.seed=4")
     zipped = sw.plan(load_scene(TINY), {"contact.friction": [0.1, 0.2], "walls.0.friction": [0.3, 0.4]}, "zip")
     assert [r.values for r in zipped] == [{"contact.friction": 0.1, "walls.0.friction": 0.3},
                                           {"contact.friction": 0.2, "walls.0.friction": 0.4}]
