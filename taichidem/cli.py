@@ -45,11 +45,14 @@ def _parser():
             s.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint.npz is in DIR")
             s.add_argument("--overwrite", action="store_true",
                            help="replace an earlier run in the output folder (its files are removed first)")
-    st = sub.add_parser("study", help="measured studies: `study accuracy` (what accuracy costs in time)")
-    st.add_argument("what", choices=["accuracy"])
-    st.add_argument("scene", nargs="?", help="study this scene's material and particle size (default: the paper's)")
+    st = sub.add_parser("study", help="measured studies: `study accuracy` (what accuracy costs in time), "
+                        "`study shape` (what grain shape buys in a collapse, and its cost)")
+    st.add_argument("what", choices=["accuracy", "shape"])
+    st.add_argument("scene", nargs="?", help="accuracy: study this scene's material and particle size (default: "
+                    "the paper's); shape: the base scene (default scenes/case2_clusters.toml)")
     st.add_argument("--quick", action="store_true", help="a few settings, about a minute (the CI smoke test)")
-    st.add_argument("--out", default=str(Path("outputs") / "study"), help="output folder (default outputs/study)")
+    st.add_argument("--out", help="output folder (default outputs/study, outputs/shape_study)")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
     _workers(st)
     sw = sub.add_parser("sweep", help="run a scene over many parameter values, each run its own process, on Dask")
     sw.add_argument("scene", help="a scene .toml file (with a [sweep] table, or give --vary)")
@@ -367,6 +370,9 @@ def cmd_export(args) -> int:
 def cmd_study(args) -> int:
     from . import study
 
+    if args.what == "shape":
+        return _study_shape(args)
+    args.out = args.out or str(Path("outputs") / "study")
     plan = study.QUICK if args.quick else study.FULL
     scene = load_scene(args.scene) if args.scene else None
     t0 = time.perf_counter()
@@ -377,6 +383,24 @@ def cmd_study(args) -> int:
     print(f"{len(rows)} settings in {time.perf_counter() - t0:.0f} s; written {paths['csv']}, {paths['md']}, "
           f"{paths['png']}")
     return 0
+
+
+def _study_shape(args) -> int:
+    from . import shape_study
+
+    t0 = time.perf_counter()
+    res = shape_study.run(args.scene, quick=args.quick, out=args.out or str(Path("outputs") / "shape_study"),
+                          workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+    failed = [r for r in res["rows"] if r["status"] == "failed"]
+    for r in failed:
+        print(f"failed: {r['run']}: {r['error']}")
+    if res["interrupted"]:
+        print("taichidem: interrupted; run the same command again to continue", file=sys.stderr)
+        return 130
+    print(res["paths"]["md"].read_text())
+    print(f"{len(res['rows'])} runs ({len(failed)} failed) in {time.perf_counter() - t0:.0f} s; written "
+          + ", ".join(str(p) for p in res["paths"].values()))
+    return 1 if failed else 0
 
 
 def main(argv=None) -> int:

@@ -166,6 +166,34 @@ def mass_extent(state, free=None):
     return float((x[:, 0] - R).min()), float((x[:, 0] + R).max()), float((x[:, 1] + R).max())
 
 
+def deposit_angles(x: np.ndarray, R: np.ndarray) -> tuple:
+    """The deposit's flank angles (degrees, left and right; None where a flank is too short to
+    fit): the free surface is the top (y + R) of the highest particle in columns four mean
+    diameters wide; from the highest column outwards, the columns whose top lies between 10 % and
+    90 % of the peak are each flank, fitted with a least-squares line. (The rounded crest and the
+    toe are left out, as an angle of repose is read off a heap's straight slope.)"""
+    if len(x) < 3:
+        return None, None
+    width = 8 * float(R.mean())
+    lo = float((x[:, 0] - R).min())
+    col = ((x[:, 0] - lo) // width).astype(np.int64)
+    top = np.full(int(col.max()) + 1, -np.inf)
+    np.maximum.at(top, col, x[:, 1] + R)
+    base = float((x[:, 1] - R).min())
+    h = top - base
+    centre = lo + (np.arange(len(top)) + 0.5) * width
+    peak = int(np.argmax(h))
+    angles = []
+    for side in (np.arange(peak, -1, -1), np.arange(peak, len(h))):
+        keep = side[(h[side] > 0.1 * h[peak]) & (h[side] < 0.9 * h[peak])]
+        if len(keep) < 3:
+            angles.append(None)
+            continue
+        slope = np.polyfit(centre[keep], h[keep], 1)[0]
+        angles.append(float(np.degrees(np.arctan(abs(slope)))))
+    return tuple(angles)
+
+
 def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
     """The summary.json numbers (SI units in the names). Fixed grains (a bed) are part of the
     boundary, not of the mass: heights, runouts, speeds and the coordination number are the free
@@ -201,7 +229,9 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
         "moving_particles": int((~rest).sum()), "slot_regrows": sim.regrows,
         # the main mass (the largest contact-connected set) and the grains moving away from it alone
         "main_mass_particles": int(main.sum()), "moving_outside_main_mass": int((~rest & ~main).sum()),
-        "main_mass_at_rest": bool(rest[main].all()),
+        "main_mass_at_rest": bool(rest[main].all()), "fraction_at_rest": float(rest.mean()) if n else 1.0,
+        "bonds_in_tension": int((c["bonded"] & (c["normal_force"] < -builder.tension_floor(sim.scene, sim.bodies))
+                                 ).sum()),
         "particles_outside_domain": int(outside_domain(sim, x)),
     }
     if initial is not None:
@@ -214,8 +244,14 @@ def summarize(sim, initial: dict | None, rest_speed: float) -> dict:
             "runout_front_m": float(beyond.max()),  # the farthest particle, moving or not
             "runout_p95_m": float(np.percentile(beyond, 95)),  # 95 % of the particles lie within
             "runout_main_m": float(beyond[main].max()) if main.any() else 0.0,  # the main mass's extent
+            # simulated time from the initial state (the walls' removal) to the end: at rest, or the cap
+            "collapse_time_s": sim.time - initial["time_s"],
             "initial_height_m": initial["height_m"], "initial_time_s": initial["time_s"],
                     "initial_left_m": left, "initial_right_m": right, "probe_particle": initial["probe"]})
+    left_deg, right_deg = deposit_angles(x[main], R[main])
+    both = [a for a in (left_deg, right_deg) if a is not None]
+    out.update({"deposit_angle_deg": sum(both) / len(both) if both else None,
+                "deposit_angle_left_deg": left_deg, "deposit_angle_right_deg": right_deg})
     return out
 
 
