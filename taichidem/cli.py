@@ -42,6 +42,8 @@ def _parser():
             s.add_argument("--quiet", action="store_true", help="no progress bar")
             s.add_argument("--render", action=argparse.BooleanOptionalAction, default=None,
                            help="draw the movies and stills (default: the scene's [output] render)")
+            s.add_argument("--vtk", action="store_true", help="write VTK files for ParaView (series.pvd, vtk/): "
+                           "sets [output] vtk = true")
             s.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint.npz is in DIR")
             s.add_argument("--overwrite", action="store_true",
                            help="replace an earlier run in the output folder (its files are removed first)")
@@ -170,7 +172,8 @@ def cmd_run(args) -> int:
     # everything that can refuse the run (the backend, the thread count, the grid, the folder)
     # before the output folder is made or touched
     sim = sim or Simulation(scene, arch=args.arch)
-    summary = sim.run(out, progress=not args.quiet, render=render, resume=resume, overwrite=args.overwrite)
+    summary = sim.run(out, progress=not args.quiet, render=render, resume=resume, overwrite=args.overwrite,
+                      vtk=args.vtk or None)
     keys = ("particles", "clusters", "steps", "simulated_time_s", "wall_time_s", "particle_steps_per_s",
             "initial_height_m", "final_height_m", "runout_m", "runout_p95_m", "runout_front_m",
             "coordination_number", "max_normal_force_N", "frames", "render_time_s")

@@ -7,9 +7,9 @@ walls, or else the start of the run. There the mass's extent is recorded, for ru
 base (the bottom layer of grains) and the probe particle (the base's centre) are chosen: the
 paper's figs 4.6/4.7 follow the forces on one particle at the bottom of the mass.
 
-Within a phase the run steps to whichever of its observers (`Observer`: frames, history rows, the
-rest check, checkpoints) is due first, then lets each look in that order; a new kind of output
-(VTK files, say) is one more observer.
+Within a phase the run steps to whichever of its observers (`Observer`: frames, VTK files, history
+rows, the rest check, checkpoints) is due first, then lets each look in that order; a new kind of
+output is one more observer.
 """
 from __future__ import annotations
 
@@ -29,14 +29,17 @@ import numpy as np
 from . import builder
 from .errors import InstabilityError, Interrupted, SceneError
 
-# What a run writes into its folder (the movies and stills only when rendering); `--overwrite`
-# removes exactly these, and a folder holding any of them holds a run.
+# What a run writes into its folder (the movies and stills only when rendering, the VTK series
+# only with [output] vtk); `--overwrite` removes exactly these, and a folder holding any of them
+# holds a run.
 RUN_FILES = ("run.json", "summary.json", "history.csv", "initial.npz", "final.npz", "checkpoint.npz",
              "last_good.npz", "collapse.mp4", "collapse.gif", "skeleton.mp4", "initial.png", "final.png",
-             "skeleton.png", "frames")
+             "skeleton.png", "frames", "series.pvd", "vtk")
 # A folder holds a run (whose files --overwrite may remove) when it has one of these.
 RUN_MARKERS = ("run.json", "summary.json", "checkpoint.npz", "final.npz")
 FRAME_NAME = re.compile(r"\.?(collapse|skeleton)_\d{5}\.png(\.tmp)?")
+# the files a run writes in each of its folders (the PNG frames, the VTK pieces)
+FOLDER_FILES = {"frames": FRAME_NAME, "vtk": re.compile(r"\.?(particles|contacts|walls)_\d{5,}\.vtu(\.tmp)?")}
 # The signals that end a run with a checkpoint: Ctrl-C, a batch scheduler or `timeout`, a closed terminal.
 STOP_SIGNALS = tuple(getattr(signal, nm) for nm in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, nm))
 
@@ -268,10 +271,10 @@ def prepare_folder(out, scene, overwrite: bool = False):
                          "give a writable folder with free space") from None
     for nm in old:
         target = out / nm
-        if target.is_dir():  # frames/: only the frames a run writes, then the folder if empty
-            for png in target.iterdir():
-                if FRAME_NAME.fullmatch(png.name):
-                    png.unlink()
+        if target.is_dir():  # frames/, vtk/: only the files a run writes, then the folder if empty
+            for f in target.iterdir():
+                if FOLDER_FILES[nm].fullmatch(f.name):
+                    f.unlink()
             if not any(target.iterdir()):
                 target.rmdir()
         else:
@@ -316,6 +319,12 @@ def check_progress(scene, state, source: str, n: int, dt: float):
         if not isinstance(ids, list) or any(not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < n
                                             for k in ids):
             raise bad(f"{what} particles that are not indices in 0..{n - 1}")
+    vtk = state.get("vtk")
+    if vtk is not None and not (isinstance(vtk, dict) and isinstance(vtk.get("times"), list)
+                                and isinstance(vtk.get("walls_of"), list) and len(vtk["times"]) == len(vtk["walls_of"])
+                                and all(isinstance(k, int) and 0 <= k < len(vtk["times"]) for k in vtk["walls_of"])
+                                and isinstance(vtk.get("next_time"), (int, float))):
+        raise bad("a VTK series without its frames' times, walls or next time")
 
 
 def outside_domain(sim, x):
@@ -324,8 +333,10 @@ def outside_domain(sim, x):
 
 
 def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None = None,
-                 resume: dict | None = None, overwrite: bool = False) -> dict:
+                 resume: dict | None = None, overwrite: bool = False, vtk: bool | None = None) -> dict:
     """render: draw movies and stills (None: the scene's [output] render); needs out_dir.
+    vtk: write the VTK series (vtk_output; None: the scene's [output] vtk, or for a resumed run
+    as it did); needs out_dir.
     resume: the protocol state saved in a checkpoint (`Simulation.load(...).loaded_extra`).
     overwrite: a folder that holds an earlier run is an error (SceneError) unless this is set;
     then that run's files are removed first."""
@@ -338,6 +349,14 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
         check_vulkan()  # before anything is written
         check_frame_size(scene)
     state = resume.get("protocol") if resume else None
+    if vtk is None:
+        vtk = state.get("vtk") is not None if state is not None else scene.output.vtk
+    if vtk and out is not None:
+        try:
+            from .vtk_output import Series
+        except ImportError as e:  # before anything is written
+            raise SceneError(scene.source, "[output].vtk", f"needs meshio, which cannot be imported ({e})",
+                             "pip install meshio, or set vtk = false") from None
     if out is not None:
         if state is None:
             prepare_folder(out, scene, overwrite)
@@ -352,6 +371,8 @@ def run_protocol(sim, out_dir=None, progress: bool = False, render: bool | None 
         from .render import Recorder
 
         run.rec = Recorder(sim, out, scene.output)
+    if vtk and out is not None:
+        run.vtk = Series(sim, out, scene.output, (state or {}).get("vtk"))
     stop = _CtrlC()
     try:
         with stop:
@@ -428,6 +449,20 @@ class Frames(Observer):
         return False
 
 
+class VtkFrames(Observer):
+    """The VTK series (vtk_output.Series), a frame at each of the movies' times."""
+
+    def __init__(self, series):
+        self.series = series
+
+    def due(self, done):
+        return done + self.series.steps_to_next(self.series.sim.dt) if self.series.active else super().due(done)
+
+    def observe(self, run, done, total):
+        self.series.maybe_write()
+        return False
+
+
 class _Periodic(Observer):
     """Due every `every` steps of the phase."""
 
@@ -481,6 +516,7 @@ class _Run:
         self.sim, self.scene, self.out, self.progress = sim, sim.scene, out, progress
         self.phases = self.scene.run_phases()
         self.rec = None
+        self.vtk = None  # vtk_output.Series
         self.stop = None
         self.wall0 = _time.perf_counter()
         self.steps0 = sim.steps  # a resumed run's rate counts this process's steps only
@@ -507,7 +543,8 @@ class _Run:
         return {"phase": self.phase, "done": self.done, "t_start": self.t_start, "initial": self.initial,
                 "history": self.history, "run_id": self.run_id, "base_tension_seen": sorted(self.base_tension_seen),
                 "render": None if rec is None else {"active": rec.active, "frames": rec.frames,
-                                                    "next_time": rec.next_time}}
+                                                    "next_time": rec.next_time},
+                "vtk": None if self.vtk is None else self.vtk.snapshot()}
 
     def checkpoint(self):
         if self.out is not None:
@@ -532,6 +569,8 @@ class _Run:
             rec.still("initial.png")
             if not rec.active:
                 rec.start()
+        if self.vtk is not None and not self.vtk.active:
+            self.vtk.start(self.layer_state())
 
     def record(self, phase_name):
         sim = self.sim
@@ -551,14 +590,17 @@ class _Run:
                              int((c["bonded"] & (c["normal_force"] < -self.tension_floor)).sum()), broken_bonds(c),
                              float(np.linalg.norm(s["v"], axis=1).max()), pmax, pmin, psum, base_min, base_tension])
 
+    def layer_state(self) -> dict:
+        """The state the layer bands are cut from, as in an uninterrupted run: the initial state
+        (render_from = "initial", once it is reached), else the built state."""
+        b, out = self.sim.bodies, self.out
+        if self.scene.output.render_from == "initial" and out is not None and (out / "initial.npz").exists():
+            return _initial_state(out / "initial.npz", self.sim)
+        return {"x": b.x, "radius": b.radius, "cluster": b.cluster}
+
     def _resume_render(self):
-        rec, st, out = self.rec, self.render_state, self.out
-        # the layer bands of the uninterrupted run: the initial state's, or the built state's
-        b = self.sim.bodies
-        if self.scene.output.render_from == "initial" and (out / "initial.npz").exists():
-            rec.renderer.set_layers(_initial_state(out / "initial.npz", self.sim))
-        else:
-            rec.renderer.set_layers({"x": b.x, "radius": b.radius, "cluster": b.cluster})
+        rec, st = self.rec, self.render_state
+        rec.renderer.set_layers(self.layer_state())
         if st and st["active"]:
             rec.start(resume_frames=st["frames"], next_time=st["next_time"])
 
@@ -585,9 +627,14 @@ class _Run:
         if self.resumed:
             if rec is not None:
                 self._resume_render()
+            if self.vtk is not None and (self.vtk.frames or scene.output.render_from == "start"
+                                         or self.initial is not None):  # (--vtk on a run without: from now)
+                self.vtk.start(self.layer_state(), resume=True)
         else:
             if rec is not None and scene.output.render_from == "start":
                 rec.start()
+            if self.vtk is not None and scene.output.render_from == "start":
+                self.vtk.start(self.layer_state())
             if self.init_at == -1:
                 self.mark_initial()
         for k in range(self.phase, len(phases)):
@@ -629,14 +676,15 @@ class _Run:
         return self.finish()
 
     def observers(self, ph) -> list:
-        """What watches phase `ph`, in the order each looks after a chunk: frames, history rows,
-        the rest check (which may end the phase), checkpoints."""
+        """What watches phase `ph`, in the order each looks after a chunk: frames, VTK files,
+        history rows, the rest check (which may end the phase), checkpoints."""
         o, dt = self.scene.output, self.sim.dt
 
         def every(interval):  # in steps of dt
             return max(1, round(interval / dt))
 
-        return ([Frames(self.rec)] if self.rec is not None else []) + [
+        return ([Frames(self.rec)] if self.rec is not None else []) + (
+            [VtkFrames(self.vtk)] if self.vtk is not None else []) + [
             HistoryRows(every(o.history_interval), ph.name), RestCheck(every(o.rest_check_interval), ph),
             Checkpoints()]
 
@@ -678,6 +726,8 @@ class _Run:
             summary["frames"] = rec.frames
             summary["fps"], summary["movie_fps"] = scene.output.fps, scene.output.movie_fps
             summary["render_time_s"] = rec.render_time_s  # included in wall_time_s
+        if self.vtk is not None:
+            summary["vtk_frames"], summary["vtk_time_s"] = self.vtk.frames, self.vtk.write_time_s
         summary["wall_time_s"] = _time.perf_counter() - self.wall0  # this process's (since a resume)
         summary["step_wall_time_s"] = sim.step_wall_s
         steps = sim.steps - self.steps0

@@ -128,14 +128,18 @@ def check_frame_size(scene):
     check_size(view, o.width_px, scene.source, default_view=o.view is None)
 
 
-def layer_colors(state, layers: int, grain=None) -> np.ndarray:
-    """(N, 3) colours of `layers` horizontal bands of equal height over the mass in `state`; a
-    grain (`grain`: builder.grain_ids, default the clusters) takes the band of its centroid, so a
-    grain is one colour."""
+def layer_bands(state, layers: int, grain=None) -> np.ndarray:
+    """(N,) each particle's band, 0 (bottom) to layers - 1, of `layers` horizontal bands of equal
+    height over the mass in `state`; a grain (`grain`: builder.grain_ids, default the clusters)
+    takes the band of its centroid, so a grain is in one band."""
     y = _grain_mean(state["x"][:, 1], state["cluster"] if grain is None else grain)
     lo, hi = float((state["x"][:, 1] - state["radius"]).min()), float((state["x"][:, 1] + state["radius"]).max())
-    band = np.clip(((y - lo) / max(hi - lo, 1e-300) * layers).astype(int), 0, layers - 1)
-    return np.array(LAYER_COLORS, dtype=np.float32)[band % len(LAYER_COLORS)]
+    return np.clip(((y - lo) / max(hi - lo, 1e-300) * layers).astype(int), 0, layers - 1)
+
+
+def layer_colors(state, layers: int, grain=None) -> np.ndarray:
+    """(N, 3) colours of the layer bands (`layer_bands`), alternating earth colours."""
+    return np.array(LAYER_COLORS, dtype=np.float32)[layer_bands(state, layers, grain) % len(LAYER_COLORS)]
 
 
 def grain_colors(cluster: np.ndarray) -> np.ndarray:
@@ -541,6 +545,31 @@ def check_vulkan():
         raise RenderError(f"rendering needs Vulkan, and none was found; fix: {VULKAN_FIX}")
 
 
+class FrameClock:
+    """The frames' schedule: one every 1/fps s of simulated time from `start` (the movies and the
+    VTK files share it, so their frames fall at the same times)."""
+
+    def __init__(self, fps: float):
+        self.interval = 1.0 / fps  # s of simulated time between frames
+        self.next_time = None  # None: not started
+
+    def start(self, now: float, next_time: float | None = None):
+        """A frame is due now (a resumed run: at its saved next_time)."""
+        self.next_time = now if next_time is None else next_time
+
+    def steps_to_next(self, now: float, dt: float) -> int:
+        """Steps of dt from now to the next frame (at least 1)."""
+        return max(1, math.ceil((self.next_time - now) / dt - 1e-6))
+
+    def due(self, now: float, dt: float) -> bool:
+        return self.next_time is not None and now >= self.next_time - 0.5 * dt
+
+    def advance(self, now: float, dt: float):
+        """Past the frame just made (skipping any a step longer than the interval overran)."""
+        while self.next_time <= now + 0.5 * dt:
+            self.next_time += self.interval
+
+
 class Recorder:
     """What the protocol renders: `collapse.mp4` (+ `collapse.gif`, PNG frames) and `skeleton.mp4`,
     a frame every 1/fps s of simulated time from `start()`, and stills (`initial.png`, ...).
@@ -555,9 +584,8 @@ class Recorder:
         self.renderer = Renderer(sim, view=output.view, width_px=output.width_px, color_by=output.color_by,
                                  layers=output.layers, speed_scale_m_s=output.speed_scale,
                                  force_scale_N=output.force_scale)
-        self.interval = 1.0 / output.fps  # s of simulated time between frames
+        self.clock = FrameClock(output.fps)
         self.sinks = None
-        self.next_time = None
         self.frames = 0
         self.render_time_s = self._clock() - t0
 
@@ -578,22 +606,25 @@ class Recorder:
             self.sinks["skeleton"] = FrameSink(self.out, "skeleton", o.movie_fps, o.frames, resume=resume_frames)
         self.frames = resume_frames
         self.render_time_s += self._clock() - t0
-        self.next_time = self.sim.time if next_time is None else next_time
+        self.clock.start(self.sim.time, next_time)
         self.maybe_frame()
+
+    @property
+    def next_time(self):
+        return self.clock.next_time
 
     def steps_to_next(self, dt: float) -> int:
         """Steps of dt from now to the next frame (at least 1)."""
-        return max(1, math.ceil((self.next_time - self.sim.time) / dt - 1e-6))
+        return self.clock.steps_to_next(self.sim.time, dt)
 
     def maybe_frame(self):
-        if not self.active or self.sim.time < self.next_time - 0.5 * self.sim.dt:
+        if not self.active or not self.clock.due(self.sim.time, self.sim.dt):
             return
         t0 = self._clock()
         for kind, sink in self.sinks.items():
             sink.add(self._draw(kind))
         self.frames += 1
-        while self.next_time <= self.sim.time + 0.5 * self.sim.dt:
-            self.next_time += self.interval
+        self.clock.advance(self.sim.time, self.sim.dt)
         self.render_time_s += self._clock() - t0
 
     def still(self, name: str, kind: str = "particles", view=None):

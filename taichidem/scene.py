@@ -197,6 +197,8 @@ class OutputSection:
     skeleton_view: Union[Literal["auto", "view"], tuple[Vec2, Vec2]] = "auto"
     force_scale: Optional[float] = None  # N, the unit of the skeleton's width classes; default m g
     frames: bool = True  # keep every frame as PNG under frames/
+    # VTK files for ParaView (series.pvd, vtk/: vtk_output), at the frames' times, rendering or not
+    vtk: bool = False
     # checkpoint.npz (what `taichidem run --resume DIR` continues): every so many s of simulated
     # time (none: only by wall time), every so many s of wall time, and on Ctrl-C
     checkpoint_every_s: Optional[float] = None

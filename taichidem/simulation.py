@@ -510,13 +510,14 @@ class Simulation:
 
     # ---------------------------------------------------------------- the protocol
     def run(self, out_dir=None, progress: bool = False, render: bool | None = None,
-            resume: dict | None = None, overwrite: bool = False) -> dict:
+            resume: dict | None = None, overwrite: bool = False, vtk: bool | None = None) -> dict:
         """Run the scene's phases, writing summary.json, history.csv, initial.npz and final.npz to
-        out_dir (default outputs/<scene name>), checkpoint.npz now and then, and with render
-        (default the scene's [output] render) the movies and stills; returns the summary.
+        out_dir (default outputs/<scene name>), checkpoint.npz now and then, with render (default
+        the scene's [output] render) the movies and stills, and with vtk (default the scene's
+        [output] vtk) the VTK series for ParaView (series.pvd, vtk/); returns the summary.
         resume: `loaded_extra` of a Simulation loaded from a checkpoint.npz, to continue that run.
         overwrite: replace an earlier run in out_dir (else a folder holding one is a SceneError)."""
         from .protocol import run_protocol
 
         return run_protocol(self, Path("outputs") / self.scene.name if out_dir is None else out_dir,
-                            progress=progress, render=render, resume=resume, overwrite=overwrite)
+                            progress=progress, render=render, resume=resume, overwrite=overwrite, vtk=vtk)

@@ -1,0 +1,198 @@
+"""VTK files for ParaView: the particles, the contacts and the walls at each frame, and one
+`series.pvd` that opens them all as a time series.
+
+An observer of the run, on the movie frames' schedule (render.FrameClock: every 1/fps s of
+simulated time from the initial state, or from the start with render_from = "start") and
+independent of rendering (no Vulkan). Each frame k writes, under `<out>/vtk/`:
+
+- `particles_k.vtu`: a point set, one vertex per particle at its centre (z = 0), with point data
+  radius (m), velocity (m/s, z = 0), spin (rad/s), speed (m/s), cluster, clump (-1: none), layer
+  (the renderer's band of the initial state, render.layer_bands), material (index), fixed (0/1);
+- `contacts_k.vtu`: one line per contact and bond (Simulation.contacts), from centre to centre,
+  or for a wall contact from the centre to its foot on the wall, with cell data normal_force (N,
+  compression positive), shear_force (N), bonded (0/1), broken (0/1), i and j (j < 0: wall -1 - j);
+- `walls_k.vtu`: the walls on at that time, each a line segment clipped to [domain], with cell
+  data wall (its index in [[walls]]; their names are listed in series.pvd). Walls do not move, so
+  this file is written only when the set changes; later frames point to it.
+
+The files are VTK XML unstructured grids, binary and zlib-compressed, written by meshio (pure
+Python and numpy; the vtk wheel, 139 MB, only checks them in the tests). Each piece is written
+to a temporary name and renamed, and series.pvd is rewritten (the same way) after the frame's
+pieces are in place, so a run stopped at any moment leaves a series of complete frames.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+from . import builder
+from .render import FrameClock, layer_bands
+
+PARTS = ("particles", "contacts", "walls")
+
+
+def particle_mesh(state: dict, bodies, layer: np.ndarray) -> meshio.Mesh:
+    """The particles of `state` (Simulation.state) as a point set; `layer`: each one's band."""
+    n = len(state["radius"])
+    z = np.zeros((n, 1))
+    data = {"radius": state["radius"], "velocity": np.hstack([state["v"], z]), "spin": state["omega"],
+            "speed": np.linalg.norm(state["v"], axis=1), "cluster": state["cluster"], "clump": state["clump"],
+            "layer": layer, "material": bodies.material, "fixed": bodies.fixed}
+    return meshio.Mesh(np.hstack([state["x"], z]), [("vertex", np.arange(n).reshape(-1, 1))],
+                       point_data={k: _vtk_type(a) for k, a in data.items()})
+
+
+def contact_mesh(state: dict, contacts: dict, bodies) -> meshio.Mesh:
+    """The contacts and bonds (Simulation.contacts) as lines: centre i to centre j, or to the foot
+    of the perpendicular from centre i on the wall (the contact point, up to the overlap)."""
+    x, i, j = state["x"], contacts["i"], contacts["j"]
+    end = x[np.maximum(j, 0)]
+    wall = j < 0
+    if wall.any():
+        w = -1 - j[wall]
+        n = bodies.wall_normal[w] / np.linalg.norm(bodies.wall_normal[w], axis=1, keepdims=True)
+        d = np.einsum("ij,ij->i", x[i[wall]] - bodies.wall_point[w], n)
+        end[wall] = x[i[wall]] - d[:, None] * n
+    m = len(i)
+    pts = np.zeros((2 * m, 3))
+    pts[0::2, :2], pts[1::2, :2] = x[i], end
+    broken = contacts["b_broken"] == 1 if "b_broken" in contacts else np.zeros(m, dtype=bool)
+    data = {"normal_force": contacts["normal_force"], "shear_force": contacts["shear_force"],
+            "bonded": contacts["bonded"], "broken": broken, "i": i, "j": j}
+    return meshio.Mesh(pts, [("line", np.arange(2 * m).reshape(-1, 2))],
+                       cell_data={k: [_vtk_type(a)] for k, a in data.items()})
+
+
+def wall_mesh(bodies, on: dict, domain) -> meshio.Mesh:
+    """The walls that are on (`on`: Simulation.walls_on), each the segment of its line inside the
+    rectangle `domain` ((x0, y0), (x1, y1)); a wall that misses it has none."""
+    lo, hi = np.asarray(domain[0], dtype=float), np.asarray(domain[1], dtype=float)
+    pts, ids = [], []
+    for k, name in enumerate(bodies.wall_names):
+        if not on.get(name):
+            continue
+        p = bodies.wall_point[k]
+        t = np.array([-bodies.wall_normal[k][1], bodies.wall_normal[k][0]])
+        s0, s1 = -np.inf, np.inf  # the line p + s t inside the rectangle (Liang-Barsky)
+        for a in range(2):
+            if t[a] == 0.0:
+                if not lo[a] <= p[a] <= hi[a]:
+                    s0, s1 = np.inf, -np.inf
+            else:
+                e = sorted(((lo[a] - p[a]) / t[a], (hi[a] - p[a]) / t[a]))
+                s0, s1 = max(s0, e[0]), min(s1, e[1])
+        if s0 <= s1:
+            pts += [p + s0 * t, p + s1 * t]
+            ids.append(k)
+    xy = np.array(pts, dtype=float).reshape(-1, 2)
+    return meshio.Mesh(np.hstack([xy, np.zeros((len(xy), 1))]), [("line", np.arange(len(xy)).reshape(-1, 2))],
+                       cell_data={"wall": [np.array(ids, dtype=np.int32)]})
+
+
+def _vtk_type(a):
+    """Flags as UInt8, indices as Int32 (ParaView colours by either), floats as float64."""
+    a = np.asarray(a)
+    return a.astype(np.uint8) if a.dtype == bool else a.astype(np.int32) if a.dtype.kind in "iu" else a
+
+
+def write_vtu(path: Path, mesh: meshio.Mesh):
+    """Binary, zlib-compressed VTU, through a temporary file and a rename (never half a file)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        meshio.write(tmp, mesh, file_format="vtu", binary=True, compression="zlib")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+class Series:
+    """The VTK time series of a run in folder `out`: frames on `output`'s schedule (fps), from
+    `start`; `state` (its `snapshot`, from a checkpoint) continues a resumed run's series.
+    `write_time_s` is the wall time spent extracting and writing."""
+
+    def __init__(self, sim, out, output, state: dict | None = None):
+        import time
+
+        self._clock = time.perf_counter
+        self.sim, self.out, self.layers = sim, Path(out), output.layers
+        self.dir = self.out / "vtk"
+        self.clock = FrameClock(output.fps)
+        st = state or {}
+        self.times = list(st.get("times", []))  # each frame's simulated time, s
+        self.walls_of = list(st.get("walls_of", []))  # each frame's walls file (by the frame that wrote it)
+        self._saved_next = st.get("next_time")
+        self._walls_on = None  # the walls in the last walls file this process wrote
+        self.band = None
+        self.write_time_s = 0.0
+
+    @property
+    def active(self) -> bool:
+        return self.clock.next_time is not None
+
+    @property
+    def frames(self) -> int:
+        return len(self.times)
+
+    def start(self, layer_state: dict, resume: bool = False):
+        """Fix the layer bands from `layer_state` (the initial state, or the built one, as the
+        renderer's) and write the first frame now; `resume`: continue the saved series at its
+        next frame's time."""
+        t0 = self._clock()
+        self.band = layer_bands(layer_state, self.layers, builder.grain_ids(self.sim.bodies))
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.clock.start(self.sim.time, self._saved_next if resume and self.frames else None)
+        if self.frames:  # resumed: frames written after the checkpoint are dropped from the series
+            self._write_pvd()
+        self.write_time_s += self._clock() - t0
+        self.maybe_write()
+
+    def snapshot(self) -> dict:
+        return {"next_time": self.clock.next_time, "times": self.times, "walls_of": self.walls_of}
+
+    def steps_to_next(self, dt: float) -> int:
+        return self.clock.steps_to_next(self.sim.time, dt)
+
+    def maybe_write(self):
+        sim = self.sim
+        if not self.clock.due(sim.time, sim.dt):
+            return
+        t0 = self._clock()
+        k, b = self.frames, sim.bodies
+        st = sim.state()
+        write_vtu(self.dir / f"particles_{k:05d}.vtu", particle_mesh(st, b, self.band))
+        write_vtu(self.dir / f"contacts_{k:05d}.vtu", contact_mesh(st, sim.contacts(), b))
+        on = sim.walls_on()
+        if on != self._walls_on or not self.walls_of:
+            write_vtu(self.dir / f"walls_{k:05d}.vtu", wall_mesh(b, on, (sim.scene.domain.min, sim.scene.domain.max)))
+            self._walls_on = on
+            self.walls_of.append(k)
+        else:
+            self.walls_of.append(self.walls_of[-1])
+        self.times.append(sim.time)
+        self._write_pvd()
+        self.clock.advance(sim.time, sim.dt)
+        self.write_time_s += self._clock() - t0
+
+    def _write_pvd(self):
+        from .protocol import write_atomic
+
+        names = ", ".join(f"{k} {nm}" for k, nm in enumerate(self.sim.bodies.wall_names))
+        rows = []
+        for k, (t, w) in enumerate(zip(self.times, self.walls_of)):
+            for part, (name, frame) in enumerate(zip(PARTS, (k, k, w))):
+                rows.append(f'    <DataSet timestep="{t!r}" part="{part}" name="{name}" '
+                            f'file="vtk/{name}_{frame:05d}.vtu"/>')
+        write_atomic(self.out / "series.pvd", "\n".join([
+            '<?xml version="1.0"?>',
+            '<VTKFile type="Collection" version="0.1">',
+            f"  <!-- taichidem: {_xml_text(self.sim.scene.name)}; walls (cell data wall): {_xml_text(names)} -->",
+            "  <Collection>", *rows, "  </Collection>", "</VTKFile>", ""]))
+
+
+def _xml_text(s: str) -> str:
+    """s inside an XML comment: no '--', no control characters."""
+    return "".join(ch if ch.isprintable() else "?" for ch in s).replace("--", "- -")
