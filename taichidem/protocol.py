@@ -323,7 +323,8 @@ def check_progress(scene, state, source: str, n: int, dt: float):
     if vtk is not None and not (isinstance(vtk, dict) and isinstance(vtk.get("times"), list)
                                 and isinstance(vtk.get("walls_of"), list) and len(vtk["times"]) == len(vtk["walls_of"])
                                 and all(isinstance(k, int) and 0 <= k < len(vtk["times"]) for k in vtk["walls_of"])
-                                and isinstance(vtk.get("next_time"), (int, float))):
+                                and isinstance(vtk.get("next_time"), (int, float))
+                                and isinstance(vtk.get("walls_on", []), (list, type(None)))):
         raise bad("a VTK series without its frames' times, walls or next time")
 
 

@@ -125,7 +125,7 @@ class Series:
         self.times = list(st.get("times", []))  # each frame's simulated time, s
         self.walls_of = list(st.get("walls_of", []))  # each frame's walls file (by the frame that wrote it)
         self._saved_next = st.get("next_time")
-        self._walls_on = None  # the walls in the last walls file this process wrote
+        self._walls_on = st.get("walls_on")  # the names of the walls in the last walls file
         self.band = None
         self.write_time_s = 0.0
 
@@ -151,7 +151,8 @@ class Series:
         self.maybe_write()
 
     def snapshot(self) -> dict:
-        return {"next_time": self.clock.next_time, "times": self.times, "walls_of": self.walls_of}
+        return {"next_time": self.clock.next_time, "times": self.times, "walls_of": self.walls_of,
+                "walls_on": self._walls_on}
 
     def steps_to_next(self, dt: float) -> int:
         return self.clock.steps_to_next(self.sim.time, dt)
@@ -166,9 +167,10 @@ class Series:
         write_vtu(self.dir / f"particles_{k:05d}.vtu", particle_mesh(st, b, self.band))
         write_vtu(self.dir / f"contacts_{k:05d}.vtu", contact_mesh(st, sim.contacts(), b))
         on = sim.walls_on()
-        if on != self._walls_on or not self.walls_of:
+        names = [nm for nm in b.wall_names if on[nm]]
+        if names != self._walls_on or not self.walls_of:
             write_vtu(self.dir / f"walls_{k:05d}.vtu", wall_mesh(b, on, (sim.scene.domain.min, sim.scene.domain.max)))
-            self._walls_on = on
+            self._walls_on = names
             self.walls_of.append(k)
         else:
             self.walls_of.append(self.walls_of[-1])
