@@ -17,8 +17,8 @@ independent of rendering (no Vulkan). Each frame k writes, under `<out>/vtk/`:
 
 The files are VTK XML unstructured grids, binary and zlib-compressed, written by meshio (pure
 Python and numpy; the vtk wheel, 139 MB, only checks them in the tests). Each piece is written
-to a temporary name and renamed, and series.pvd is rewritten (the same way) after the frame's
-pieces are in place, so a run stopped at any moment leaves a series of complete frames.
+to a temporary name and renamed, and only then is the frame added to series.pvd (in one write
+over its closing tags), so a run stopped at any moment leaves a series of complete frames.
 """
 from __future__ import annotations
 
@@ -32,6 +32,7 @@ from . import builder
 from .render import FrameClock, layer_bands
 
 PARTS = ("particles", "contacts", "walls")
+PVD_TAIL = b"  </Collection>\n</VTKFile>\n"
 
 
 def particle_mesh(state: dict, bodies, layer: np.ndarray) -> meshio.Mesh:
@@ -175,24 +176,42 @@ class Series:
         else:
             self.walls_of.append(self.walls_of[-1])
         self.times.append(sim.time)
-        self._write_pvd()
+        if k == 0:
+            self._write_pvd()
+        else:
+            self._append_pvd()
         self.clock.advance(sim.time, sim.dt)
         self.write_time_s += self._clock() - t0
 
+    def _rows(self, k: int) -> str:
+        """Frame k's lines of series.pvd: its three parts at its time."""
+        return "".join(f'    <DataSet timestep="{self.times[k]!r}" part="{part}" name="{name}" '
+                       f'file="vtk/{name}_{frame:05d}.vtu"/>\n'
+                       for part, (name, frame) in enumerate(zip(PARTS, (k, k, self.walls_of[k]))))
+
     def _write_pvd(self):
+        """series.pvd listing every frame, written whole (a temporary file and a rename)."""
         from .protocol import write_atomic
 
         names = ", ".join(f"{k} {nm}" for k, nm in enumerate(self.sim.bodies.wall_names))
-        rows = []
-        for k, (t, w) in enumerate(zip(self.times, self.walls_of)):
-            for part, (name, frame) in enumerate(zip(PARTS, (k, k, w))):
-                rows.append(f'    <DataSet timestep="{t!r}" part="{part}" name="{name}" '
-                            f'file="vtk/{name}_{frame:05d}.vtu"/>')
-        write_atomic(self.out / "series.pvd", "\n".join([
-            '<?xml version="1.0"?>',
-            '<VTKFile type="Collection" version="0.1">',
-            f"  <!-- taichidem: {_xml_text(self.sim.scene.name)}; walls (cell data wall): {_xml_text(names)} -->",
-            "  <Collection>", *rows, "  </Collection>", "</VTKFile>", ""]))
+        write_atomic(self.out / "series.pvd", (
+            '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n'
+            f"  <!-- taichidem: {_xml_text(self.sim.scene.name)}; walls (cell data wall): {_xml_text(names)} -->\n"
+            "  <Collection>\n" + "".join(self._rows(k) for k in range(self.frames))).encode() + PVD_TAIL)
+
+    def _append_pvd(self):
+        """The last frame added to series.pvd in place: its lines and the closing tags written over
+        the old closing tags in one write (rewriting the whole file each frame would grow with
+        the frames), so the file is whole before and after."""
+        data = self._rows(self.frames - 1).encode() + PVD_TAIL
+        fd = os.open(self.out / "series.pvd", os.O_WRONLY)
+        try:
+            os.lseek(fd, -len(PVD_TAIL), os.SEEK_END)
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+        finally:
+            os.close(fd)
 
 
 def _xml_text(s: str) -> str:
