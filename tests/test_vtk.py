@@ -184,6 +184,14 @@ def test_frames_fall_on_the_movies_schedule_and_the_walls_change_with_the_phase(
     assert "0 floor, 1 left, 2 right" in (out / "series.pvd").read_text()
 
 
+def test_rendering_or_not_the_frames_are_the_movies(vulkan, tmp_path):
+    """With rendering on, the movies and the VTK series have the same frames (render.FrameClock)."""
+    sim = td.Simulation(td.Scene.from_dict(clusters_dict(render=True, width_px=320, skeleton=False)))
+    s = sim.run(tmp_path)
+    assert s["frames"] == s["vtk_frames"] == len(series(tmp_path)) == 7
+    assert len(list((tmp_path / "frames").glob("collapse_*.png"))) == 7
+
+
 def test_clumps_and_frames_from_the_initial_state(tmp_path_factory):
     sim, summary, out = run(clumps_dict, tmp_path_factory)
     frames = series(out)
@@ -241,6 +249,9 @@ def test_a_resumed_run_continues_the_series_bit_for_bit(tmp_path_factory, tmp_pa
         td.Simulation(scene).run(out)
     monkeypatch.setattr(protocol._Run, "checkpoint", real)
     assert calls == pytest.approx([0.03, 0.06]) and len(series(out)) == 7  # past the first's frame 3
+    for _, parts in series(out):  # what the stopped run's series lists is there, whole
+        for path in parts.values():
+            read(path)
     shutil.copy(tmp_path / "first.npz", out / "checkpoint.npz")
     assert main(["run", "--resume", str(out), "--quiet"]) == 0
     assert (out / "series.pvd").read_bytes() == (ref / "series.pvd").read_bytes()
