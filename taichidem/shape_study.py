@@ -15,8 +15,8 @@ paper's mix of shapes (triangles, diamonds, Ls); and then, on a rough floor (0.5
 shape itself for clusters and clumps: 2 to 8 members, compact, elongated and branched, and member
 overlap (seeded random shapes). Every variant holds the mass (the particle count) fixed: a grain
 of k members counts k. The collapse runs at dt = "auto" (0.25 of the critical estimate; the
-accuracy study puts the collapse's height and runout within 1e-3 of a 30x finer dt), the fill as
-the paper's scene does.
+accuracy study puts the collapse's height and runout within 1e-3 of a 30x finer dt) for at most
+COLLAPSE_CAP_S, the fill as the paper's scene does.
 
 Each run is a scene file of its own (OUT/scenes/NAME.toml) run through the sweep runner (each
 its own process, on Dask workers), so the study is resumable and each run can be run again alone.
@@ -43,6 +43,7 @@ ROLLING = (0.05, 0.15, 0.3)  # mu_r, the range for irregular soil grains (PHYSIC
 REPRESENTATIONS = ("spheres", *(f"rolling {m:g}" for m in ROLLING), "clusters", "clumps", "breakable")
 FRICTIONS = (0.05, 0.3, 0.5)  # the paper's Table 4.1, and realistic values for sand
 BASES = ("floor 0.05", "floor 0.5", "bed")
+COLLAPSE_CAP_S = 10.0  # the collapse ends at rest, or after this (the paper's Case1 rests at 2.8 s)
 BOND_STRENGTH_PA = 20.0  # tensile and shear: about the largest bond stress of a settled paper pile
 # (a 2D bond of unit thickness: its members' weights of 6e-4 N over 2 R_b = 4 mm give ~0.2 Pa, the
 # pull at the base of Case2's collapse, 0.07 N, 17 Pa), so that bonds survive the pile's weight and
@@ -50,8 +51,8 @@ BOND_STRENGTH_PA = 20.0  # tensile and shear: about the largest bond stress of a
 # the shapes compared (clusters and clumps; the mass fixed, so k members make count / k grains):
 SHAPES = {
     "rod2": "2, elongated", "triangle": "3, compact", "rod3": "3, elongated", "diamond": "4, compact",
-    "el": "4, branched", "T": "5, branched", "cross": "5, branched", "rod5": "5, elongated",
-    "zigzag": "5, angular", "rod6": "6, elongated", "flower": "7, compact",
+    "el": "4, branched", "T": "5, branched", "cross": "5, branched", "rod6": "6, elongated",
+    "flower": "7, compact",
     "random8": "8, irregular (random, overlap 0.2)",
     "random4_overlap0": "4, irregular, members touching", "random4_overlap0.5": "4, irregular, members overlapping",
 }
@@ -130,6 +131,7 @@ def variant(base: Scene, rep: str, shapes, friction: float, basal: str, particle
     raw["output"] = {**raw.get("output", {}), "render": False}
     for ph in raw.get("phases", [])[1:]:
         ph["dt"] = "auto"
+        ph["duration"] = min(ph.get("duration", COLLAPSE_CAP_S), COLLAPSE_CAP_S)
     _representation(raw, rep, shapes, particles)
     _fit_region(raw)
     _basal(raw, basal)
