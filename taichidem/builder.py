@@ -993,9 +993,9 @@ def _validate_overlaps(scene: Scene, b: Bodies):
                          "set [effects] bonds = true, or use shapes whose members overlap less"
                          if b.cluster[a] >= 0 and b.cluster[a] == b.cluster[c] else
                          "move them apart (or into one cluster), or raise [contact] max_overlap")
-    for w, wall in enumerate(scene.walls):
+    for w, wall in enumerate(scene.walls):  # (a fixed grain is boundary: walls never act on it)
         depth = b.radius - (b.x - b.wall_point[w]) @ b.wall_normal[w]
-        bad = np.flatnonzero(depth > mo * b.radius)
+        bad = np.flatnonzero((depth > mo * b.radius) & ~b.fixed)
         if len(bad):
             p = int(bad[0])
             key = b.origin(p) if b.origin(p).startswith("particles") else b.origin(p, "region")

@@ -99,6 +99,28 @@ def test_a_bed_lines_a_wall_with_fixed_touching_grains(tmp_path):
     assert s["final_height_m"] < 2 * R + 2 * R * 1.01 and s["final_height_m"] > 2 * R
 
 
+def test_a_bed_may_run_behind_a_wall_that_holds_the_free_grains():
+    # a bed along the whole floor reaches behind the box's side wall (left, at x = -0.04): the bed is
+    # boundary, so no wall acts on it (none of its grains is listed against a wall), while a free
+    # grain thrown at that wall still bounces off it
+    gen = {"count": 24, "radius": R, "material": "soil", "region": [[-0.05, 0.0], [0.05, 0.01]], "lining": "floor",
+           "spacing": 1.0}
+    sc = floor_scene([{"x": -0.035, "y": 3 * R, "vx": -0.3}], generators=[gen])
+    b = builder.build(sc)
+    assert (b.x[b.fixed, 0] < -0.04).sum() >= 2  # grains behind the wall, built without complaint
+    sim = td.Simulation(sc)
+    bed = np.flatnonzero(b.fixed)
+    hit_wall = False
+    for _ in range(60):
+        sim.step(1000)
+        c = sim.contacts()
+        assert not np.isin(c["i"][c["j"] < 0], bed).any()
+        hit_wall |= bool(((c["i"] == 0) & (c["j"] == -2)).any())
+    st = sim.state()
+    assert hit_wall and st["x"][0, 0] > -0.04 + R * 0.9  # it hit the wall and stayed in front of it
+    assert np.array_equal(st["x"][bed], b.x[bed])  # the bed never moved
+
+
 def test_check_and_the_lammps_deck_carry_the_basal_condition(tmp_path, capsys):
     gen = {"count": 4, "radius": R, "material": "soil", "region": [[-0.02, 0.0], [0.0, 0.01]], "lining": "floor"}
     sc = floor_scene([{"x": 0.01, "y": 0.01}], generators=[gen], rotation=True)

@@ -109,6 +109,8 @@ def make(cfg, f):
         else:
             w = -1 - j
             close = f.w_on[w] != 0 and ti.cast(xi - f.w_point[w], real).dot(f.w_normal[w]) < Ri + skin
+            if ti.static(cfg.fixed):  # a fixed grain is part of the boundary: no wall acts on it
+                close = close and f.inv_mass[i] != 0
         return close
 
     @ti.func
