@@ -249,7 +249,8 @@ def write(rows: list[dict], out: Path) -> dict:
 
     out = Path(out)
     shutil.copyfile(out / "sweep.csv", out / "shape.csv")
-    write_atomic(out / "shape.md", markdown(rows))
+    write_atomic(out / "shape.md", "Medians over the grain frictions and basal conditions, each against plain spheres "
+                 "of the same:\n\n" + headline(rows) + "\nEvery run:\n\n" + markdown(rows))
     ok = [r for r in rows if r["status"] == "ok"]
     paths = {"csv": out / "shape.csv", "md": out / "shape.md"}
     if ok:
@@ -257,6 +258,34 @@ def write(rows: list[dict], out: Path) -> dict:
         paths["cost"] = cost_chart(ok, out / "shape_cost.png")
         paths["montage"] = montage(ok, out, out / "shape_montage.png")
     return paths
+
+
+def headline(rows: list[dict]) -> str:
+    """What each representation buys and costs, against plain spheres of the same grain friction
+    and basal condition: the median over those conditions of its final height, deposit angle,
+    runout (95 %) and wall time, each over the spheres' (the angle as a difference, degrees)."""
+    grid = [r for r in rows if r["comparison"] == "representations" and r["status"] == "ok"]
+    spheres = {(r["friction"], r["basal"]): r for r in grid if r["representation"] == "spheres"}
+    lines = ["| representation | runs | height / spheres' | angle - spheres' (deg) | runout 95 % / spheres' | "
+             "wall time / spheres' | broken bonds |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for rep in REPRESENTATIONS:
+        mine = [(r, spheres[(r["friction"], r["basal"])]) for r in grid
+                if r["representation"] == rep and (r["friction"], r["basal"]) in spheres]
+        if not mine:
+            continue
+
+        def med(f, mine=mine):
+            vals = [f(r, s) for r, s in mine]
+            vals = [v for v in vals if math.isfinite(v)]
+            return float(np.median(vals)) if vals else float("nan")
+
+        h = med(lambda r, s: _num(r, "final_height_m") / _num(s, "final_height_m"))
+        a = med(lambda r, s: _num(r, "deposit_angle_deg") - _num(s, "deposit_angle_deg"))
+        o = med(lambda r, s: _num(r, "runout_p95_m") / _num(s, "runout_p95_m"))
+        t = med(lambda r, s: _num(r, "wall_time_s") / _num(s, "wall_time_s"))
+        b = med(lambda r, s: _num(r, "bonds_broken"))
+        lines.append(f"| {rep} | {len(mine)} | {h:.2f} | {a:+.1f} | {o:.2f} | {t:.2f} | {b:.0f} |")
+    return "\n".join(lines) + "\n"
 
 
 def markdown(rows: list[dict]) -> str:

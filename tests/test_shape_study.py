@@ -86,7 +86,7 @@ def test_quick_runs_every_run_and_writes_its_report(quick):
     for name in ("shape.md", "shape_deposit.png", "shape_deposit_shapes.png", "shape_cost.png", "shape_montage.png"):
         assert (out / name).stat().st_size > 0
     md = (out / "shape.md").read_text()
-    assert md.count("\n") == len(rows) + 2
+    assert sum(ln.startswith("| ") for ln in md.splitlines()) == 2 + len(plan["representations"]) + 2 + len(rows)
     for r in rows:  # every run can be run again alone: its own scene file
         assert (out / "scenes" / f"{r['run']}.toml").exists()
 
