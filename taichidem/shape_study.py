@@ -399,11 +399,12 @@ def cost_chart(rows, path):
     good = [i for i, (c, e) in enumerate(pts) if math.isfinite(c) and math.isfinite(e)]
     front = sorted(pts[good[i]] for i in pareto_front([pts[i] for i in good]))
     if front:
-        ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=0.8, label="Pareto front")
+        ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=0.8)
+        ax.scatter([p[0] for p in front], [p[1] for p in front], s=90, facecolors="none", edgecolors="k", lw=1.0)
     from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], ls="", marker="o", color=c, label=n) for n, c in COLOURS.items() if n != "spheres"]
-    handles.append(Line2D([], [], ls="--", color="k", label="Pareto front"))
+    handles.append(Line2D([], [], ls="--", marker="o", mfc="none", color="k", label="Pareto front"))
     ax.legend(handles=handles, fontsize=8)
     ax.axhline(1.0, color="#bbbbbb", lw=0.8)
     ax.axvline(1.0, color="#bbbbbb", lw=0.8)
@@ -417,9 +418,10 @@ def cost_chart(rows, path):
     return path
 
 
-def montage(rows, out: Path, path, cols: int = 4):
-    """The final deposits (final.npz), one panel per run, the same camera: the widest deposit's
-    95 % extent, and the highest; discs at their radii, fixed grains grey."""
+def montage(rows, out: Path, path, cols: int = 3, reach_m: float = 0.45):
+    """The final deposits (final.npz), one panel per run, the same camera: the box and `reach_m`
+    either side of it (where the masses that arrest lie; grains beyond are out of the picture),
+    up to the highest deposit; discs at their radii, fixed grains grey."""
     plt = _plt()
     from matplotlib.collections import EllipseCollection
 
@@ -427,15 +429,14 @@ def montage(rows, out: Path, path, cols: int = 4):
     for r in rows:
         with np.load(out / "runs" / r["run"] / "final.npz") as z:
             states.append((z["field_x"].astype(float), z["field_radius"].astype(float), z["field_inv_mass"] == 0))
-    reach = max(_num(r, "runout_p95_m") for r in rows)
-    left = min(_num(r, "initial_left_m") for r in rows) - reach
-    right = max(_num(r, "initial_right_m") for r in rows) + reach
-    top = max(_num(r, "final_height_m") for r in rows) * 1.3
+    left = min(_num(r, "initial_left_m") for r in rows) - reach_m
+    right = max(_num(r, "initial_right_m") for r in rows) + reach_m
+    top = max(_num(r, "final_height_m") for r in rows) * 1.15
     n = len(rows)
     cols = min(cols, n)
     nrows = math.ceil(n / cols)
     aspect = top / max(right - left, 1e-9)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, max(1.2, 4 * aspect + 0.5) * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, cols, figsize=(5.3 * cols, (5.3 * aspect + 0.3) * nrows), squeeze=False)
     for ax, r, (x, rad, fixed) in zip(axes.flat, rows, states):
         ec = EllipseCollection(2 * rad, 2 * rad, np.zeros(len(x)), units="xy", offsets=x,
                                offset_transform=ax.transData,
@@ -454,6 +455,11 @@ def montage(rows, out: Path, path, cols: int = 4):
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+    from PIL import Image
+
+    with Image.open(path) as im:  # a few flat colours: a palette image, a sixth of the size
+        small = im.convert("RGB").quantize(colors=32)
+    small.save(path, optimize=True)
     return path
 
 
