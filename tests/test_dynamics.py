@@ -138,6 +138,45 @@ def pour_scene(precision="f32", kind="spheres", count=60, **extra):
     return td.Scene.from_dict({**d, **extra})
 
 
+def replay(sim, start):
+    """sim back at its first state, as study._Problem.reset does: its kernels are compiled, so a
+    second run costs its steps only (a new Simulation of the scene reloads them, seconds per path)."""
+    sim.fields.write(start)
+    sim.time, sim.steps, sim.step_wall_s = 0.0, 0, 0.0
+
+
+def once_per_runtime(cache, key, make):
+    """make() once per Taichi runtime: a Simulation dies with the runtime it was built in, and a
+    test that re-initialises Taichi (another precision or thread count) and comes back gets a new
+    runtime with the same settings, so the entry keeps the runtime object itself."""
+    from taichi.lang import impl
+
+    if key not in cache or cache[key][0] is not impl.get_runtime():
+        value = make()
+        cache[key] = (impl.get_runtime(), value)
+    return cache[key][1]
+
+
+_SEEDED = {}
+
+
+def seeded(kind, path):
+    """The f64 pour (seed 3, dt auto: 40 spheres or 14 clusters) on a kernel path, at its first
+    state: built once per Taichi runtime, replayed for each use."""
+    from taichidem.simulation import init_taichi
+
+    def make():
+        sc = pour_scene(kind=kind, count=40 if kind == "spheres" else 14,
+                        simulation={"dt": "auto", "precision": "f64", "seed": 3})
+        sim = td.Simulation(sc, kernel_path=path)
+        return sim, sim.fields.to_numpy()
+
+    init_taichi("cpu", "f64")
+    sim, start = once_per_runtime(_SEEDED, (kind, path), make)
+    replay(sim, start)
+    return sim
+
+
 @pytest.mark.parametrize("kind", ["spheres", "clusters"])
 def test_small_pour_comes_to_rest_in_the_box(kind, tmp_path):
     sim = td.Simulation(pour_scene(kind=kind, count=60 if kind == "spheres" else 20))
@@ -204,11 +243,9 @@ def test_same_scene_same_result_on_each_kernel_path(kind):
     """Each path is deterministic, and the three give bit-identical results: all compute each pair
     once and add the shares in the same order (serial: as the rows go; team and parallel:
     gathered). The pour rebuilds its lists many times, so the rebuild is covered too."""
-    sc = pour_scene(kind=kind, count=40 if kind == "spheres" else 14,
-                    simulation={"dt": "auto", "precision": "f64", "seed": 3})
     runs = {}
     for path in ("serial", "team", "parallel", "serial", "team", "parallel"):
-        sim = td.Simulation(sc, kernel_path=path)
+        sim = seeded(kind, path)  # the second time the same Simulation from the same first state
         sim.step(4000)
         assert int(sim.fields.read(["list_builds"])["list_builds"][0]) > 5
         x = sim.state()["x"]
@@ -247,17 +284,17 @@ def test_team_whose_threads_never_meet_falls_back_to_one_launch_per_step():
     from taichidem.engine import make_kernels
     from taichidem.simulation import cpu_threads
 
-    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
-    ref = td.Simulation(sc, kernel_path="serial")
+    ref = seeded("spheres", "serial")
     ref.step(3600)
-    sim = td.Simulation(sc, kernel_path="team")
+    ref_x = ref.state()["x"]
+    sim = td.Simulation(ref.scene, kernel_path="team")  # its own: its kernels are replaced below
     sim.step(3000)
     assert len(sim.contacts()["i"]) > 20  # the pile has formed
     sim.kernels = make_kernels(dataclasses.replace(sim.config, team=cpu_threads() + 1), sim.fields)
     with pytest.warns(UserWarning, match="did not all start"):
         sim.step(600)
     assert sim.path == "parallel"
-    assert np.array_equal(ref.state()["x"], sim.state()["x"])
+    assert np.array_equal(ref_x, sim.state()["x"])
 
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])
@@ -299,8 +336,7 @@ def test_no_field_overwrites_another_on_vulkan(vulkan, precision):
 
 def test_checkpoint_moves_between_kernel_paths(tmp_path):
     """A checkpoint of the serial path continues on the team and parallel paths and back, bit-identically."""
-    sc = pour_scene(count=40, simulation={"dt": "auto", "precision": "f64", "seed": 3})
-    a = td.Simulation(sc, kernel_path="serial")
+    a = seeded("spheres", "serial")
     a.step(3000)
     a.save(tmp_path / "a.npz")
     b = td.Simulation.load(tmp_path / "a.npz", kernel_path="team")
@@ -324,10 +360,25 @@ def test_overflowing_neighbour_slots_regrow_and_redo(path):
     small = td.Simulation(sc, slots=2, kernel_path=path)
     small.step(3000)
     assert small.path == path
-    big = td.Simulation(sc, slots=16, kernel_path="serial")
-    big.step(3000)
     assert small.regrows >= 1 and small.config.slots > 2
-    assert np.array_equal(small.state()["x"], big.state()["x"])
+    assert np.array_equal(small.state()["x"], roomy_pour_after_3000_steps())
+
+
+_ROOMY = {}
+
+
+def roomy_pour_after_3000_steps():
+    """The positions of the f32 pour of 40 run 3000 steps with 16 slots from the start (serial),
+    the same for each path's case: run once (per Taichi runtime, with the threads of the case)."""
+    from taichidem.simulation import init_taichi
+
+    def make():
+        big = td.Simulation(pour_scene(count=40), slots=16, kernel_path="serial")
+        big.step(3000)
+        return big.state()["x"]
+
+    init_taichi("cpu", "f32")
+    return once_per_runtime(_ROOMY, "x", make)
 
 
 def test_slow_particle_far_from_the_origin_moves_in_f32():
