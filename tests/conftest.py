@@ -1,5 +1,8 @@
 import math
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -69,3 +72,25 @@ def vulkan():
         if os.environ.get("TAICHIDEM_REQUIRE_RENDER"):
             pytest.fail("Vulkan is missing but TAICHIDEM_REQUIRE_RENDER is set (install mesa-vulkan-drivers)")
         pytest.skip("no Vulkan driver here (install mesa-vulkan-drivers); rendering tests skipped")
+
+
+def longer_guarded(text: str) -> str:
+    """tests/scenes/guarded.toml's text with a 1.5 s collapse (about a second of work left when a
+    signal lands in it)."""
+    return text.replace("duration = 0.3\n[output]", "duration = 1.5\n[output]")
+
+
+@pytest.fixture(scope="session")
+def longer_guarded_whole(tmp_path_factory):
+    """The longer guarded run, uninterrupted, in its own process as a user runs it: the output
+    folder every interrupted-and-resumed copy of it (Ctrl-C, SIGTERM, SIGHUP) must equal. Run once:
+    it is the same run each time (tests/test_guards.py, same scene twice)."""
+    root = Path(__file__).resolve().parents[1]
+    tmp = tmp_path_factory.mktemp("longer_guarded")
+    scene_file = tmp / "guarded.toml"
+    scene_file.write_text(longer_guarded((root / "tests" / "scenes" / "guarded.toml").read_text()))
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    r = subprocess.run([sys.executable, "-m", "taichidem", "run", "--quiet", str(scene_file), "--out",
+                        str(tmp / "whole")], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return tmp / "whole"

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SOIL
+from conftest import SOIL, longer_guarded
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -65,14 +65,21 @@ def scene_file(tmp_path):
     return p
 
 
-def test_same_scene_twice_gives_identical_final_states(scene_file, tmp_path):
-    for name in ("a", "b"):
-        assert main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / name)]) == 0
-    _same_run(tmp_path / "a", tmp_path / "b")
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """The guarded run, uninterrupted (in this process): the output folder."""
+    tmp = tmp_path_factory.mktemp("guarded")
+    (tmp / "guarded.toml").write_text(SCENE)
+    assert main(["run", str(tmp / "guarded.toml"), "--quiet", "--out", str(tmp / "whole")]) == 0
+    return tmp / "whole"
 
 
-def test_resume_from_a_checkpoint_is_bit_identical(scene_file, tmp_path):
-    assert main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "whole")]) == 0
+def test_same_scene_twice_gives_identical_final_states(whole, scene_file, tmp_path):
+    assert main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "again")]) == 0
+    _same_run(whole, tmp_path / "again")
+
+
+def test_resume_from_a_checkpoint_is_bit_identical(whole, scene_file, tmp_path):
     # the same run, checkpointing every 0.1 s of simulated time and cut off after the third
     with crash_after_checkpoint(3), pytest.raises(RuntimeError, match="simulated crash"):
         main(["run", str(scene_file), "--quiet", "--out", str(tmp_path / "cut"),
@@ -82,16 +89,13 @@ def test_resume_from_a_checkpoint_is_bit_identical(scene_file, tmp_path):
     assert 0.25 < saved.time < 0.35  # mid-run (the fill ends at rest, before 0.3 s)
     assert main(["run", "--resume", str(tmp_path / "cut"), "--quiet"]) == 0
     assert json.loads((tmp_path / "cut" / "summary.json").read_text())["resumed"] is True
-    _same_run(tmp_path / "whole", tmp_path / "cut")
+    _same_run(whole, tmp_path / "cut")
 
 
-def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_identically(scene_file, tmp_path):
-    longer = scene_file.read_text().replace("duration = 0.3\n[output]", "duration = 1.5\n[output]")
-    scene_file.write_text(longer)
+def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_identically(scene_file, tmp_path, longer_guarded_whole):
+    scene_file.write_text(longer_guarded(scene_file.read_text()))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     run = [sys.executable, "-m", "taichidem", "run", "--quiet"]
-    assert subprocess.run(run + [str(scene_file), "--out", str(tmp_path / "whole")], env=env,
-                          capture_output=True).returncode == 0
     p = subprocess.Popen(run + [str(scene_file), "--out", str(tmp_path / "cut")], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for _ in range(600):  # interrupt during the collapse, once the initial state is written
@@ -106,7 +110,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_identically(scene_file, 
     assert (tmp_path / "cut" / "checkpoint.npz").exists() and not (tmp_path / "cut" / "final.npz").exists()
     r = subprocess.run(run + ["--resume", str(tmp_path / "cut")], env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    _same_run(tmp_path / "whole", tmp_path / "cut")
+    _same_run(longer_guarded_whole, tmp_path / "cut")
 
 
 def test_resume_errors_are_one_line(tmp_path, capsys):

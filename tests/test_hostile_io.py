@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import R, scene
+from conftest import R, longer_guarded, scene
 from test_guards import SCENE, _same_run
 
 import taichidem as td
@@ -157,9 +157,8 @@ def test_broken_checkpoints_are_refused_in_one_line(scene_file, tmp_path, capsys
 # ------------------------------------------------------------------ signals
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
-def test_sigterm_and_sighup_checkpoint_like_ctrl_c(scene_file, tmp_path, sig):
-    longer = scene_file.read_text().replace("duration = 0.3\n[output]", "duration = 1.5\n[output]")
-    scene_file.write_text(longer)
+def test_sigterm_and_sighup_checkpoint_like_ctrl_c(scene_file, tmp_path, sig, longer_guarded_whole):
+    scene_file.write_text(longer_guarded(scene_file.read_text()))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     run = [sys.executable, "-m", "taichidem", "run", "--quiet"]
     p = subprocess.Popen(run + [str(scene_file), "--out", str(tmp_path / "cut")], env=env,
@@ -180,9 +179,7 @@ def test_sigterm_and_sighup_checkpoint_like_ctrl_c(scene_file, tmp_path, sig):
     assert (tmp_path / "cut" / "checkpoint.npz").exists() and not (tmp_path / "cut" / "final.npz").exists()
     r = subprocess.run(run + ["--resume", str(tmp_path / "cut")], env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert subprocess.run(run + [str(scene_file), "--out", str(tmp_path / "whole")], env=env,
-                          capture_output=True).returncode == 0
-    _same_run(tmp_path / "whole", tmp_path / "cut")
+    _same_run(longer_guarded_whole, tmp_path / "cut")
 
 
 # ------------------------------------------------------------------ write failures
