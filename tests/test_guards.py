@@ -98,12 +98,16 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_identically(scene_file, 
     run = [sys.executable, "-m", "taichidem", "run", "--quiet"]
     p = subprocess.Popen(run + [str(scene_file), "--out", str(tmp_path / "cut")], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    for _ in range(600):  # interrupt during the collapse, once the initial state is written
+    for _ in range(3000):  # interrupt during the collapse, as soon as the initial state is written
         if (tmp_path / "cut" / "initial.npz").exists() or p.poll() is not None:
             break
-        time.sleep(0.1)
-    time.sleep(0.5)
+        time.sleep(0.02)
+    # frozen while the signal arrives, so that it lands in the collapse however fast or busy the
+    # cores are (as tests/test_hostile_io.py does for SIGTERM and SIGHUP: a fixed sleep after the
+    # initial state raced the collapse's end, about a second of work, and lost: exit -2)
+    p.send_signal(signal.SIGSTOP)
     p.send_signal(signal.SIGINT)
+    p.send_signal(signal.SIGCONT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert "resume with: taichidem run --resume" in err and "Traceback" not in err
