@@ -55,6 +55,7 @@ def _parser():
     st.add_argument("--quick", action="store_true", help="a few settings, about a minute (the CI smoke test)")
     st.add_argument("--out", help="output folder (default outputs/study, outputs/shape_study)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.add_argument("--overwrite", action="store_true", help="shape: replace runs in --out of another scene")
     _workers(st)
     sw = sub.add_parser("sweep", help="run a scene over many parameter values, each run its own process, on Dask")
     sw.add_argument("scene", help="a scene .toml file (with a [sweep] table, or give --vary)")
@@ -393,7 +394,8 @@ def _study_shape(args) -> int:
 
     t0 = time.perf_counter()
     res = shape_study.run(args.scene, quick=args.quick, out=args.out or str(Path("outputs") / "shape_study"),
-                          workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+                          workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite,
+                          progress=not args.quiet)
     failed = [r for r in res["rows"] if r["status"] == "failed"]
     for r in failed:
         print(f"failed: {r['run']}: {r['error']}")

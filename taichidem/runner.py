@@ -40,9 +40,13 @@ def call(func: str, kwargs: dict, log: str | os.PathLike, stop=None) -> dict:
     log.parent.mkdir(parents=True, exist_ok=True)
     result = log.with_name(f".{log.stem}.{uuid.uuid4().hex}.result.json")
     env = {**os.environ, "TAICHIDEM_THREADS": "1", "TAICHIDEM_JOB_RESULT": str(result)}
-    with open(log, "w") as fh:
+    with open(log, "a") as fh:  # a rerun's attempt goes after the last one's
+        fh.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {func}\n")
+        fh.flush()
+        # its own session: a terminal's Ctrl-C reaches the sweep only, which stops each run once
+        # (through `stop`), so that a run is never signalled twice (a second signal aborts it at once)
         proc = subprocess.Popen([sys.executable, "-m", "taichidem.runner", func], stdin=subprocess.PIPE,
-                                stdout=fh, stderr=subprocess.STDOUT, env=env, text=True)
+                                stdout=fh, stderr=subprocess.STDOUT, env=env, text=True, start_new_session=True)
         proc.stdin.write(json.dumps(kwargs))
         proc.stdin.close()
         interrupted = False
@@ -84,6 +88,8 @@ def last_error(log: Path, rc: int) -> str:
         lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
     except OSError:
         lines = []
+    starts = [k for k, ln in enumerate(lines) if ln.startswith("--- ")]
+    lines = lines[starts[-1] + 1:] if starts else lines  # this attempt's output only
     for ln in reversed(lines):
         if ln.startswith("taichidem: error: "):
             return ln[len("taichidem: error: "):]
@@ -165,7 +171,11 @@ def run_jobs(jobs: list[dict], on_done, workers: int | None = None, scheduler: s
         try:
             for fut in as_completed(futures):
                 seen.add(fut)
-                outcome = fut.result()
+                try:
+                    outcome = fut.result()
+                except Exception as e:  # the task itself lost (a worker killed, a node pre-empted): a failed row
+                    outcome = {"status": "failed", "error": f"its Dask task failed ({type(e).__name__}: "
+                                                            f"{' '.join(str(e).split())})"}
                 failed += outcome["status"] == "failed"
                 on_done(futures[fut], outcome)
                 bar.update(1)

@@ -193,7 +193,8 @@ def plan(base: Scene, p: dict) -> list[tuple[str, dict, dict]]:
 
 
 def run(scene_path: str | None = None, quick: bool = False, out: str = "outputs/shape_study",
-        workers: int | None = None, scheduler: str | None = None, progress: bool = True, echo=print) -> dict:
+        workers: int | None = None, scheduler: str | None = None, overwrite: bool = False, progress: bool = True,
+        echo=print) -> dict:
     """Write every run's scene, run them through the sweep runner, and write the study's table,
     report, charts and montage. Returns {"rows", "paths", "interrupted"}."""
     import tomli_w
@@ -211,15 +212,22 @@ def run(scene_path: str | None = None, quick: bool = False, out: str = "outputs/
                          "use a scene like scenes/case2_clusters.toml")
     p = QUICK if quick else FULL
     out = Path(out)
-    (out / "scenes").mkdir(parents=True, exist_ok=True)
+    files = [(out / "scenes" / f"{name}.toml", tomli_w.dumps(raw), name, values, raw)
+             for name, values, raw in plan(base, p)]
+    # a run folder whose scene file would change holds another scene's run: refused before anything is written
+    changed = [name for f, text, name, _, _ in files if f.exists() and f.read_text() != text
+               and (out / "runs" / name).is_dir() and any((out / "runs" / name).iterdir())]
+    if changed and not overwrite:
+        raise SceneError(str(out / "runs" / changed[0]), "--out", f"holds a run of another scene ({len(changed)} "
+                         "runs like it: the base scene or the study changed)",
+                         "give another --out, or pass --overwrite to replace those runs")
     runs = []
-    for name, values, raw in plan(base, p):
-        f = out / "scenes" / f"{name}.toml"
-        text = tomli_w.dumps(raw)
+    (out / "scenes").mkdir(parents=True, exist_ok=True)
+    for f, text, name, values, raw in files:
         if not f.exists() or f.read_text() != text:  # a rerun keeps the files (and their digests) as they were
             write_atomic(f, text)
         runs.append(Run(name, str(f), (), values, Scene.from_dict(raw).simulation.seed))
-    res = execute(runs, out, COLUMNS, workers, scheduler, progress=progress, echo=echo)
+    res = execute(runs, out, COLUMNS, workers, scheduler, overwrite=overwrite, progress=progress, echo=echo)
     paths = write(res["rows"], out) if not res["interrupted"] else {}
     return {"rows": res["rows"], "paths": paths, "interrupted": res["interrupted"], "runs": len(runs)}
 

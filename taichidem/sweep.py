@@ -14,6 +14,7 @@ runs again. A folder holding a run of a different scene stops the sweep before a
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import itertools
 import json
@@ -67,12 +68,41 @@ def parse_vary(items: list[str]) -> dict:
                              "e.g. --vary contact.friction=0.05,0.3,0.5")
         try:
             values = tomllib.loads(f"v = [{text}]")["v"]
-        except tomllib.TOMLDecodeError:  # bare words, such as --vary contact.normal=hertz,paper
-            values = [w.strip() for w in text.split(",")]
+        except tomllib.TOMLDecodeError:  # bare words among them, such as hertz,paper or 1e-5,auto
+            values = [_toml_or_word(w) for w in _split_top(text)]
         if not values or any(v == "" for v in values):
             raise SceneError("--vary", item, "has an empty value", "separate the values with single commas")
         vary[key] = values
     return vary
+
+
+def _split_top(text: str) -> list[str]:
+    """text split at the commas outside [], {} and quotes."""
+    parts, depth, quote, cur = [], 0, None, ""
+    for ch in text:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append(cur)
+            cur = ""
+            continue
+        cur += ch
+    return parts + [cur]
+
+
+def _toml_or_word(w: str):
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {w.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        return w.strip()
 
 
 def slug(v) -> str:
@@ -103,6 +133,8 @@ def plan(scene: Scene, vary: dict, mode: str = "product", seeds: int = 1, base: 
         for s in range(seeds):
             seed = base_seed + s
             label = "_".join(f"{short[key]}={slug(v)}" for key, v in values.items())
+            if len(label) > 150:  # many keys: a file name stays well within 255 bytes
+                label = label[:140] + "-" + hashlib.sha256(label.encode()).hexdigest()[:8]
             name = f"{len(runs):03d}_{label}" + (f"_seed={seed}" if seeds > 1 else "")
             sets = (*base, *(f"{k}={toml_value(v)}" for k, v in values.items()), f"simulation.seed={seed}")
             runs.append(Run(name, scene.source, sets, values, seed))
@@ -192,6 +224,17 @@ def execute(runs: list[Run], out: Path, columns: list[str], workers: int | None 
                          f"folder{'s' if len(other) > 1 else ''} like it)",
                          "give another --out, or pass --overwrite to replace those runs")
     csv_path = out / "sweep.csv"
+    if csv_path.exists() and not overwrite:  # another sweep's table (other runs) is not written over
+        try:
+            with open(csv_path, newline="") as fh:
+                theirs = {r.get("run") for r in csv.DictReader(fh)}
+        except (OSError, csv.Error, UnicodeDecodeError):
+            theirs = {None}
+        strangers = theirs - {r.name for r in runs}
+        if strangers:
+            raise SceneError(str(csv_path), "--out", f"is the table of another sweep ({len(strangers)} of its runs are "
+                             f"not in this one, e.g. {sorted(map(str, strangers))[0]!r})",
+                             "give another --out, or pass --overwrite to replace that table")
     rows, jobs = {}, []
     for r in runs:
         folder = out / "runs" / r.name

@@ -91,6 +91,29 @@ def test_a_changed_scene_is_not_taken_for_the_finished_runs(local, tmp_path, cap
     assert {p: p.stat().st_mtime_ns for p in (local / "runs").glob("*/*")} == before
 
 
+def test_another_sweeps_table_is_not_written_over(local, capsys):
+    before = (local / "sweep.csv").read_bytes()
+    assert main(["sweep", str(TINY), "--vary", "contact.friction=0.7", "--out", str(local)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is the table of another sweep" in err and "--overwrite" in err and len(err.splitlines()) == 1
+    assert (local / "sweep.csv").read_bytes() == before and not list((local / "runs").glob("*friction=0.7*"))
+
+
+def test_a_lost_task_is_a_failed_row_and_the_others_run(tmp_path):
+    # a job whose Dask task itself raises (its log cannot be made: as a worker lost mid-run would)
+    from taichidem.runner import run_jobs
+
+    (tmp_path / "file").write_text("")
+    jobs = [{"name": "bad", "func": "taichidem.sweep:slug", "kwargs": {"v": "x"},
+             "log": str(tmp_path / "file" / "a.log")},
+            {"name": "good", "func": "taichidem.sweep:slug", "kwargs": {"v": "a b"}, "log": str(tmp_path / "good.log")}]
+    got = {}
+    run_jobs(jobs, lambda job, outcome: got.update({job["name"]: outcome}), workers=2, progress=False)
+    assert got["good"] == {"status": "ok", "result": "a-b"}
+    assert got["bad"]["status"] == "failed" and "its Dask task failed" in got["bad"]["error"]
+    assert "\n" not in got["bad"]["error"]
+
+
 def test_a_failing_run_is_a_row_and_the_others_run(tmp_path, capsys):
     # a value the scene refuses, and a dt the run refuses (above the critical estimate)
     out = tmp_path / "s"
@@ -109,8 +132,10 @@ def test_a_failing_run_is_a_row_and_the_others_run(tmp_path, capsys):
 
 
 def test_vary_values_and_run_names():
-    assert sw.parse_vary(['generators.0.shapes=["el"],["cross", "T"]', "contact.normal=hertz,paper"]) == {
-        "generators.0.shapes": [["el"], ["cross", "T"]], "contact.normal": ["hertz", "paper"]}
+    assert sw.parse_vary(['generators.0.shapes=["el"],["cross", "T"]', "contact.normal=hertz,paper",
+                          "simulation.dt=1e-5,auto"]) == {
+        "generators.0.shapes": [["el"], ["cross", "T"]], "contact.normal": ["hertz", "paper"],
+        "simulation.dt": [1e-5, "auto"]}  # a bare word among numbers leaves the numbers numbers
     runs = sw.plan(load_scene(TINY), {"contact.friction": [-1, 0.3], "generators.0.shapes": [["el", "T"]]},
                    seeds=2)
     assert [r.name for r in runs] == ["000_friction=-1_shapes=el-T_seed=3", "001_friction=-1_shapes=el-T_seed=4",
