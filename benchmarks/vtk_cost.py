@@ -49,7 +49,7 @@ def main():
             sim.step(n)
             t1 = time.perf_counter()
             w0 = vtk.write_time_s
-            vtk.maybe_write()
+            vtk.maybe_frame()
             step_s.append(t1 - t0)
             write_s.append(vtk.write_time_s - w0)
             contacts.append(len(sim.contacts()["i"]))

@@ -474,30 +474,18 @@ class Observer:
 
 
 class Frames(Observer):
-    """The movies' frames (render.Recorder), each at its simulated time."""
+    """Frames on the movies' schedule, each at its simulated time, from a frame source: the movies
+    (render.Recorder) or the VTK series (vtk_output.Series), both with `active`, `steps_to_next`
+    and `maybe_frame`."""
 
-    def __init__(self, rec):
-        self.rec = rec
-
-    def due(self, done):
-        return done + self.rec.steps_to_next(self.rec.sim.dt) if self.rec.active else super().due(done)
-
-    def observe(self, run, done, total):
-        self.rec.maybe_frame()
-        return False
-
-
-class VtkFrames(Observer):
-    """The VTK series (vtk_output.Series), a frame at each of the movies' times."""
-
-    def __init__(self, series):
-        self.series = series
+    def __init__(self, source):
+        self.source = source
 
     def due(self, done):
-        return done + self.series.steps_to_next(self.series.sim.dt) if self.series.active else super().due(done)
+        return done + self.source.steps_to_next(self.source.sim.dt) if self.source.active else super().due(done)
 
     def observe(self, run, done, total):
-        self.series.maybe_write()
+        self.source.maybe_frame()
         return False
 
 
@@ -722,7 +710,7 @@ class _Run:
             return max(1, round(interval / dt))
 
         return ([Frames(self.rec)] if self.rec is not None else []) + (
-            [VtkFrames(self.vtk)] if self.vtk is not None else []) + [
+            [Frames(self.vtk)] if self.vtk is not None else []) + [
             HistoryRows(every(o.history_interval), ph.name), RestCheck(every(o.rest_check_interval), ph),
             Checkpoints()]
 

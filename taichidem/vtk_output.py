@@ -149,7 +149,7 @@ class Series:
         if self.frames:  # resumed: frames written after the checkpoint are dropped from the series
             self._write_pvd()
         self.write_time_s += self._clock() - t0
-        self.maybe_write()
+        self.maybe_frame()
 
     def snapshot(self) -> dict:
         return {"next_time": self.clock.next_time, "times": self.times, "walls_of": self.walls_of,
@@ -158,7 +158,7 @@ class Series:
     def steps_to_next(self, dt: float) -> int:
         return self.clock.steps_to_next(self.sim.time, dt)
 
-    def maybe_write(self):
+    def maybe_frame(self):
         sim = self.sim
         if not self.clock.due(sim.time, sim.dt):
             return
