@@ -212,12 +212,7 @@ def make(cfg, f):
                     if s >= 0:
                         j = f.cell_particles[s]
                     if near(i, j, xi, Ri, s):
-                        if ti.static(S <= UNROLLED_SLOTS):
-                            if found < S:
-                                list_slot(i, found, j, n_old, old_j, old_touch, old)
-                            found += 1
-                        else:
-                            found = take(i, j, found, kept, n_old, old_j, old_touch, old)
+                        found = take(i, j, found, kept, n_old, old_j, old_touch, old)
         else:
             # first the fine cells within R_i + R_cut + skin (the 1e-4 covers the rounding of
             # `near`), a row at a time, then the 3 x 3 coarse cells, then the walls
