@@ -94,3 +94,34 @@ def longer_guarded_whole(tmp_path_factory):
                         str(tmp / "whole")], env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     return tmp / "whole"
+
+
+TINY_SCENE = """
+name = "tiny"
+[simulation]
+dt = 1e-5
+duration = {duration_s!r}
+[domain]
+min = [-0.05, -0.01]
+max = [0.05, 0.1]
+[[materials]]
+name = "soil"
+density = 1909.9
+young_modulus = 4.0e6
+poisson_ratio = 0.28
+[[walls]]
+name = "floor"
+point = [0.0, 0.0]
+normal = [0.0, 1.0]
+[[particles]]
+x = 0.0
+y = 0.01
+radius = 0.002
+material = "soil"
+"""
+
+
+def tiny_scene_text(duration_s=0.002) -> str:
+    """A scene file's text: one 2 mm sphere of the paper's material 8 mm above the floor, for
+    duration_s s at dt = 1e-5 s."""
+    return TINY_SCENE.format(duration_s=duration_s)

@@ -6,35 +6,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import tiny_scene_text
 
 import taichidem as td
 from taichidem import builder
 from taichidem.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-GOOD = """
-name = "tiny"
-[simulation]
-dt = 1e-5
-duration = 0.002
-[domain]
-min = [-0.05, -0.01]
-max = [0.05, 0.1]
-[[materials]]
-name = "soil"
-density = 1909.9
-young_modulus = 4.0e6
-poisson_ratio = 0.28
-[[walls]]
-name = "floor"
-point = [0.0, 0.0]
-normal = [0.0, 1.0]
-[[particles]]
-x = 0.0
-y = 0.01
-radius = 0.002
-material = "soil"
-"""
+GOOD = tiny_scene_text()  # one sphere above the floor, 0.002 s
 
 
 def write(tmp_path, text, name="tiny.toml"):

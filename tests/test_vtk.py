@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SOIL, R
+from conftest import SOIL, R, tiny_scene_text
 
 import taichidem as td
 from taichidem import builder, protocol
@@ -273,29 +273,7 @@ def test_a_checkpoint_with_a_broken_vtk_series_is_refused(vtk_state):
                             "c.npz", 8, 1e-5)
 
 
-TINY = """
-name = "tiny"
-[simulation]
-dt = 1e-5
-duration = 0.03
-[domain]
-min = [-0.05, -0.01]
-max = [0.05, 0.1]
-[[materials]]
-name = "soil"
-density = 1909.9
-young_modulus = 4.0e6
-poisson_ratio = 0.28
-[[walls]]
-name = "floor"
-point = [0.0, 0.0]
-normal = [0.0, 1.0]
-[[particles]]
-x = 0.0
-y = 0.01
-radius = 0.002
-material = "soil"
-"""
+TINY = tiny_scene_text(0.03)
 
 
 def test_the_vtk_flag_and_overwrite(tmp_path, capsys):
