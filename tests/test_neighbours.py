@@ -205,3 +205,22 @@ def test_a_domain_far_too_large_is_refused_with_two_grids():
     sc = td.Scene.from_dict(raw)
     with pytest.raises(SceneError, match="grid cells"):
         builder.check_grid(sc, builder.build(sc))
+
+
+def test_a_grid_of_millions_of_cells_sorts_alike_on_every_path():
+    """The parallel cell sort's blocks over a grid of more than 1.7e6 cells (where a block's first
+    cell, b x cells / blocks, once overflowed 32 bits and the scatter wrote out of bounds): the
+    same lists and state on the three paths."""
+    raw = scene("spread").raw
+    raw["domain"] = {"min": [-30.0, -30.0], "max": [30.0, 30.0]}
+    sc = td.Scene.from_dict(raw)
+    assert builder.grid(sc, builder.build(sc).radius).cells > 1.7e6
+    states = {}
+    for path in ("serial", "team", "parallel"):
+        sim = td.Simulation(sc, kernel_path=path, slots=SLOTS["spread"])
+        sim.step(50)
+        assert listed(sim) == brute_force(sim)
+        states[path] = sim.fields.read(["x", "v", "nb_j", "nb_count"])
+    for path in ("team", "parallel"):
+        for k, ref in states["serial"].items():
+            assert np.array_equal(ref, states[path][k]), (path, k)

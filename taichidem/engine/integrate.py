@@ -31,8 +31,11 @@ def make(cfg, f):
     @ti.func
     def moved(i, x_next):
         moved = ti.cast(x_next - f.x_ref[i], real)
-        if moved.dot(moved) > 0.25 * skin * skin:  # moved over skin/2: rebuild next step
-            f.moved_far[0] = 1  # every writer writes 1: no atomic (a shared atomic is slow, benchmarks/NOTES.md)
+        # moved over skin/2: rebuild next step. A plain store, and only while the flag is still
+        # clear: no atomic, and the flag's cache line is written once, not by every particle that
+        # moved far (both would bounce it between the cores, benchmarks/NOTES.md)
+        if moved.dot(moved) > 0.25 * skin * skin and f.moved_far[0] == 0:
+            f.moved_far[0] = 1
 
     @ti.func
     def commit(i, x_next, phi_next, v_next, w_next, a, alpha):

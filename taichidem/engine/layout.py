@@ -7,10 +7,12 @@ building it: `field_bytes`). Each field has a role:
   scratch  per-step work space and the cell grid; never travels to numpy
 
 and a shape: "n" (per particle), "ns" (per neighbour slot), "nb" (per bond slot), "w" (per wall),
-"k" (per rigid clump), "cells" (per grid cell, of both grids when there are two) or "one". Contact
+"k" (per rigid clump), "cells" (per grid cell, of both grids when there are two), "blocks" (per
+block of cells, `cell_blocks`) or "one". Contact
 and bond history are the physics modules' declarations (`physics.contact.history`,
 `physics.bond.history`): the engine does not name them itself.
 """
+import math
 from collections import namedtuple
 
 from ..physics import bond, contact
@@ -49,6 +51,8 @@ def fields(cfg) -> list:
             F += [Field("acc_new", "real", "n", "scratch", True), Field("alpha_new", "real", "n", "scratch")]
     F += [Field("cell_count", "i32", "cells", "scratch"), Field("cell_start", "i32", "cells", "scratch"),
           Field("particle_cell", "i32", "n", "scratch"), Field("cell_particles", "i32", "n", "scratch")]
+    if two_pass:  # the parallel cell sort's scan: each block of cells' particle count
+        F.append(Field("block_count", "i32", "blocks", "scratch"))
     # neighbour slots: partner j (>= 0 a particle, -1 - w a wall), whether it touches now, and the
     # contact's history as the physics declares it
     F += [Field("nb_count", "i32", "n", "state"), Field("nb_j", "i32", "ns", "state"),
@@ -95,11 +99,22 @@ def fields(cfg) -> list:
     return F
 
 
+def cells(cfg) -> int:
+    """The grid cells, of both grids when there are two."""
+    return sum(nx * ny for nx, ny in (cfg.grid_shape, cfg.coarse_shape or (0, 0)))
+
+
+def cell_blocks(cfg) -> int:
+    """The blocks of cells the parallel cell sort scans (engine.neighbours): about sqrt(cells)
+    blocks of about sqrt(cells) cells, so that both the scan within a block and the sum over the
+    blocks before it are short."""
+    return max(1, math.isqrt(cells(cfg)))
+
+
 def shape(field: Field, cfg) -> tuple:
     n, walls = cfg.n, max(cfg.n_walls, 1)
-    cells = sum(nx * ny for nx, ny in (cfg.grid_shape, cfg.coarse_shape or (0, 0)))
     return {"n": (n,), "ns": (n, cfg.slots), "nb": (n, cfg.bond_slots), "w": (walls,), "k": (max(cfg.n_clumps, 1),),
-            "cells": (cells,), "one": (1,)}[field.shape]
+            "cells": (cells(cfg),), "blocks": (cell_blocks(cfg),), "one": (1,)}[field.shape]
 
 
 def width(field: Field, cfg) -> int:

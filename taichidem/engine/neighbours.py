@@ -1,9 +1,16 @@
 """Neighbour lists: Verlet lists with a skin, rebuilt only when some particle has moved more than
 skin/2 since the last build, so no contact can be missed in between. A rebuild sorts the
-particles into cells by counting sort (serial loops: count, scan, scatter; deterministic, and at
-these sizes cheaper than a parallel dispatch, benchmarks/NOTES.md "Neighbour lists"), then lists
-for each particle i every particle j > i within R_i + R_j + skin (a half list: each pair once,
-owned by its lower index), and every wall within R_i + skin.
+particles into cells by counting sort, then lists for each particle i every particle j > i within
+R_i + R_j + skin (a half list: each pair once, owned by its lower index), and every wall within
+R_i + skin.
+
+The counting sort leaves each cell's particles in index order, on every path: on the serial path
+as three serial loops (count, scan, scatter); on the others as six parallel stages, each over
+particles, blocks of cells or cells, with the threads meeting between them (`SORT_STAGES`): the
+old counts cleared, the particles counted by atomic increments, each block of cells' total, each
+block's cell starts (after the totals of the blocks before it), the particles scattered to their
+cells' runs by atomic fill pointers (in an order the threads decide), and each cell's run sorted
+back into index order. The same cells in the same order whatever the thread count.
 
 The cells: one grid of cells 2 R_max + skin wide, or, when a few grains are much larger than the
 rest (builder.grid), two: fine cells of 2 R_cut + skin holding the grains up to R_cut and coarse
@@ -44,6 +51,8 @@ def make(cfg, f):
     two = bool(cfg.coarse_shape)
     coarse = (*cfg.coarse_shape, 1.0 / cfg.coarse_cell, fine[0] * fine[1]) if two else fine
     n_cells = fine[0] * fine[1] + (coarse[0] * coarse[1] if two else 0)
+    P = layout.cell_blocks(cfg)  # the blocks of cells of the parallel sort, of B cells (the last fewer)
+    B = -(-n_cells // P)
     # the contact history the physics declares: carried over at a rebuild, or zeroed
     carried = [getattr(f, h.name) for h in contact.history(cfg) if h.carried]
     outputs = [getattr(f, h.name) for h in contact.history(cfg) if not h.carried]
@@ -87,6 +96,56 @@ def make(cfg, f):
             c = f.particle_cell[i]
             f.cell_particles[f.cell_start[c] + f.cell_count[c]] = i
             f.cell_count[c] += 1
+
+    # the parallel sort's stages, by what each runs over (a particle, a block of cells, a cell)
+    @ti.func
+    def clear_count(i):
+        """The count of the cell particle i was sorted into last time is zeroed."""
+        f.cell_count[f.particle_cell[i]] = 0
+
+    @ti.func
+    def count(i):
+        c = home(i)
+        f.particle_cell[i] = c
+        ti.atomic_add(f.cell_count[c], 1)
+
+    @ti.func
+    def block_total(b):
+        total = 0
+        for c in range(b * B, ti.min((b + 1) * B, n_cells)):
+            total += f.cell_count[c]
+        f.block_count[b] = total
+
+    @ti.func
+    def block_starts(b):
+        """The cells of block b start after every particle of the blocks before it; the counts
+        become fill pointers."""
+        running = 0
+        for a in range(b):
+            running += f.block_count[a]
+        for c in range(b * B, ti.min((b + 1) * B, n_cells)):
+            f.cell_start[c] = running
+            running += f.cell_count[c]
+            f.cell_count[c] = 0
+
+    @ti.func
+    def scatter(i):
+        c = f.particle_cell[i]
+        f.cell_particles[f.cell_start[c] + ti.atomic_add(f.cell_count[c], 1)] = i
+
+    @ti.func
+    def order_cell(c):
+        """Cell c's run back into index order (insertion sort: a cell holds a few particles)."""
+        first = f.cell_start[c]
+        for a in range(first + 1, first + f.cell_count[c]):
+            i = f.cell_particles[a]
+            b = a
+            while b > first:
+                if f.cell_particles[b - 1] < i:
+                    break
+                f.cell_particles[b] = f.cell_particles[b - 1]
+                b -= 1
+            f.cell_particles[b] = i
 
     @ti.func
     def near(i, j, xi, Ri, s):
@@ -250,4 +309,7 @@ def make(cfg, f):
             ti.atomic_or(f.error[0], layout.OVERFLOW)
         f.x_ref[i] = xi
 
-    return SimpleNamespace(sort_into_cells=sort_into_cells, rebuild_row=rebuild_row)
+    return SimpleNamespace(sort_into_cells=sort_into_cells, rebuild_row=rebuild_row, n_cells=n_cells, blocks=P,
+                           block_cells=B,
+                           clear_count=clear_count, count=count, block_total=block_total,
+                           block_starts=block_starts, scatter=scatter, order_cell=order_cell)

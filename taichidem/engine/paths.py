@@ -11,7 +11,8 @@ parallel launch per step. They hold no physics: `row_forces` (pairs) and `integr
   place. No float atomics: the same result whatever the thread schedule. Run either by a team of
   CPU threads, each on its share of the particles, many steps per launch, meeting at spin
   barriers between the passes (`run_team`), or as one parallel launch per step (`run_parallel`:
-  the GPU, and the team's fallback).
+  the GPU, and the team's fallback). At a rebuild the cell sort runs in parallel stages too
+  (engine.neighbours), ending in the serial path's order.
 
 A rigid clump's members do not move on their own: each keeps its force and moment, and once every
 particle's are known (after the rows on the serial path, after pass 2 on the others) each clump
@@ -149,13 +150,28 @@ def make(cfg, f, nb, pairs, integrate):
 
     @ti.kernel
     def run_parallel(dt: real):
-        """One step as five tasks of one launch: the cell sort (serial, at a rebuild), pass 1, the
-        incoming lists posted (at a rebuild), pass 2 (all three parallel), the flags (serial); and
-        the clumps after pass 2, if any."""
-        ti.loop_config(serialize=True)
-        for _ in range(1):
+        """One step as parallel tasks of one launch: at a rebuild the six stages of the cell sort,
+        then pass 1, the incoming lists posted (at a rebuild), pass 2, the clumps (if any); then
+        the flags (one scalar task). A task inside an `if` would run serially, so each checks the
+        rebuild flag in its body."""
+        for i in range(n):
             if f.rebuild[0] != 0:
-                nb.sort_into_cells()
+                nb.clear_count(i)
+        for i in range(n):
+            if f.rebuild[0] != 0:
+                nb.count(i)
+        for b in range(nb.blocks):
+            if f.rebuild[0] != 0:
+                nb.block_total(b)
+        for b in range(nb.blocks):
+            if f.rebuild[0] != 0:
+                nb.block_starts(b)
+        for i in range(n):
+            if f.rebuild[0] != 0:
+                nb.scatter(i)
+        for c in range(nb.n_cells):
+            if f.rebuild[0] != 0:
+                nb.order_cell(c)
         for i in range(n):
             own_pass(i, dt)
         for i in range(n):
@@ -187,17 +203,48 @@ def make(cfg, f, nb, pairs, integrate):
                 break
 
     @ti.func
+    def team_sort(t, b):
+        """The cell sort's six stages, thread t on its share of the particles and of the blocks of
+        cells (and so of the cells), a barrier after each; returns the barrier count."""
+        lo, hi = t * n // T, (t + 1) * n // T
+        first, last = t * nb.blocks // T, (t + 1) * nb.blocks // T
+        for i in range(lo, hi):
+            nb.clear_count(i)
+        b += 1
+        barrier(b)
+        for i in range(lo, hi):
+            nb.count(i)
+        b += 1
+        barrier(b)
+        for k in range(first, last):
+            nb.block_total(k)
+        b += 1
+        barrier(b)
+        for k in range(first, last):
+            nb.block_starts(k)
+        b += 1
+        barrier(b)
+        for i in range(lo, hi):
+            nb.scatter(i)
+        b += 1
+        barrier(b)
+        for c in range(first * nb.block_cells, ti.min(last * nb.block_cells, nb.n_cells)):
+            nb.order_cell(c)
+        b += 1
+        barrier(b)
+        return b
+
+    @ti.func
     def team_step(t, s, b, dt):
         """Step s of thread t's share (rows lo..hi) between barriers; returns the barrier count."""
         lo = t * n // T
         hi = (t + 1) * n // T
-        if t == 0:
-            if s > 0:
-                update_flags()
-            if f.rebuild[0] != 0:
-                nb.sort_into_cells()
+        if t == 0 and s > 0:
+            update_flags()
         b += 1
         barrier(b)
+        if f.rebuild[0] != 0:
+            b = team_sort(t, b)
         relist = relisting()
         for i in range(lo, hi):
             own_pass(i, dt)
@@ -222,11 +269,12 @@ def make(cfg, f, nb, pairs, integrate):
     @ti.kernel
     def run_team(steps: ti.i32, dt: real):
         """`steps` steps in one launch by a team of T CPU threads, each on its own share of the
-        particles, meeting at spin barriers between the passes (as MPI ranks and OpenMP threads
-        do): the threads are woken once per launch, not five times per step (a sleeping vCPU is
-        slow to wake, benchmarks/NOTES.md). The same passes as `run_parallel`, so the same
-        bit-identical results. Taichi gives a CPU thread at least LANE iterations of a range-for,
-        so the team is T lanes of LANE iterations, each running its thread's work once."""
+        particles (and, in the cell sort, of the cells), meeting at spin barriers between the
+        passes (as MPI ranks and OpenMP threads do): the threads are woken once per launch, not
+        five times per step (a sleeping vCPU is slow to wake, benchmarks/NOTES.md). The same
+        passes as `run_parallel`, so the same bit-identical results. Taichi gives a CPU thread at
+        least LANE iterations of a range-for, so the team is T lanes of LANE iterations, each
+        running its thread's work once."""
         f.barrier_arrivals[0] = 0
         ti.loop_config(block_dim=LANE)
         for lane in range(T * LANE):
