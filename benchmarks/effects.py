@@ -1,6 +1,7 @@
 """What each effect costs: particle-steps per second with it on and off, side by side in one run.
 
     python benchmarks/effects.py [--clusters 1000] [--steps 3000] [--no-protocol]
+        [--kernel-path serial|team|parallel]
 
 Stepping (`Simulation.step`, compile excluded): a column of clusters of the paper's material
 (Case2's generator, its shapes) is poured for 4 000 steps at dt = "auto"; from that one state each
@@ -45,6 +46,13 @@ def cluster_scene(count: int) -> dict:
                      {"dt": "auto", "seed": 1}, side=2.0, top=1.3)
 
 
+KERNEL_PATH = None  # --kernel-path: None lets each Simulation choose by its particle count
+
+
+def simulation(scene) -> td.Simulation:
+    return td.Simulation(scene, kernel_path=KERNEL_PATH)
+
+
 def with_effects(d: dict, **effects) -> td.Scene:
     d = dict(d, effects=dict(d.get("effects", {}), **effects))
     return td.Scene.from_dict(d)
@@ -85,26 +93,26 @@ def interleaved(make_on, make_off, measure, rounds):
 
 def stepping_rows(count, steps, rounds, tmp):
     base = cluster_scene(count)
-    sim = td.Simulation(td.Scene.from_dict(base))
+    sim = simulation(td.Scene.from_dict(base))
     sim.step(4000)
     sim.save(Path(tmp) / "poured.npz")
     state = load_state(Path(tmp) / "poured.npz")
     n = sim.config.n
     rows = []
     for eff in ("friction", "rotation", "damping", "bonds"):
-        on, off, ratio = interleaved(lambda: td.Simulation(td.Scene.from_dict(base)),
-                                     lambda eff=eff: td.Simulation(with_effects(base, **{eff: False})),
+        on, off, ratio = interleaved(lambda: simulation(td.Scene.from_dict(base)),
+                                     lambda eff=eff: simulation(with_effects(base, **{eff: False})),
                                      lambda s: rate(s, state, steps), rounds)
         rows.append((f"{eff} ({n} particles in {count} clusters)", on, off, ratio))
     # an effect the scene does not use: bonds in a spheres-only scene (the same compiled kernels)
     sph = column_scene(4 * count, "f32")
     sph["simulation"]["dt"] = "auto"
-    s2 = td.Simulation(td.Scene.from_dict(sph))
+    s2 = simulation(td.Scene.from_dict(sph))
     s2.step(4000)
     s2.save(Path(tmp) / "spheres.npz")
     st2 = load_state(Path(tmp) / "spheres.npz")
-    on, off, ratio = interleaved(lambda: td.Simulation(with_effects(sph, bonds=True)),
-                                 lambda: td.Simulation(with_effects(sph, bonds=False)),
+    on, off, ratio = interleaved(lambda: simulation(with_effects(sph, bonds=True)),
+                                 lambda: simulation(with_effects(sph, bonds=False)),
                                  lambda s: rate(s, st2, steps), rounds)
     rows.append((f"bonds on, no clusters ({4 * count} spheres)", on, off, ratio))
     return rows
@@ -112,7 +120,7 @@ def stepping_rows(count, steps, rounds, tmp):
 
 def poured(d: dict, tmp, name: str):
     """A Simulation of scene dict d after 4 000 steps of its pour, and that state (to restart from)."""
-    sim = td.Simulation(td.Scene.from_dict(d))
+    sim = simulation(td.Scene.from_dict(d))
     sim.step(4000)
     sim.save(Path(tmp) / f"{name}.npz")
     return load_state(Path(tmp) / f"{name}.npz")
@@ -126,17 +134,17 @@ def new_physics_rows(count, steps, rounds, tmp):
     sph["simulation"]["dt"] = "auto"
     rolling = dict(sph, contact=dict(sph["contact"], rolling_friction=0.1))
     st = poured(sph, tmp, "spheres_r")
-    on, off, ratio = interleaved(lambda: td.Simulation(td.Scene.from_dict(rolling)),
-                                 lambda: td.Simulation(td.Scene.from_dict(sph)),
+    on, off, ratio = interleaved(lambda: simulation(td.Scene.from_dict(rolling)),
+                                 lambda: simulation(td.Scene.from_dict(sph)),
                                  lambda s: rate(s, st, steps), rounds)
     rows = [(f"rolling resistance, mu_r = 0.1 ({4 * count} spheres)", on, off, ratio)]
     clusters = cluster_scene(count)
     breakable = dict(clusters, bonds={"tensile_strength": 1e30, "shear_strength": 1e30})
     st = poured(clusters, tmp, "clusters_b")
-    on, off, ratio = interleaved(lambda: td.Simulation(td.Scene.from_dict(breakable)),
-                                 lambda: td.Simulation(td.Scene.from_dict(clusters)),
+    on, off, ratio = interleaved(lambda: simulation(td.Scene.from_dict(breakable)),
+                                 lambda: simulation(td.Scene.from_dict(clusters)),
                                  lambda s: rate(s, st, steps), rounds)
-    n = td.Simulation(td.Scene.from_dict(clusters)).config.n
+    n = simulation(td.Scene.from_dict(clusters)).config.n
     rows.append((f"breakable bonds, none breaking ({n} particles in {count} clusters)", on, off, ratio))
     return rows
 
@@ -149,10 +157,10 @@ def representation_rows(count, steps, rounds, tmp):
     clumps = dict(clusters, generators=[dict(clusters["generators"][0], kind="clumps")])
     st_cl, st_ck = poured(clusters, tmp, "clusters"), poured(clumps, tmp, "clumps")
     dt = st_cl[1]
-    on, off, ratio = interleaved(lambda: td.Simulation(td.Scene.from_dict(clumps)),
-                                 lambda: td.Simulation(td.Scene.from_dict(clusters)),
+    on, off, ratio = interleaved(lambda: simulation(td.Scene.from_dict(clumps)),
+                                 lambda: simulation(td.Scene.from_dict(clusters)),
                                  lambda s: rate(s, (st_ck[0] if s.config.clumps else st_cl[0], dt), steps), rounds)
-    n = td.Simulation(td.Scene.from_dict(clumps)).config.n
+    n = simulation(td.Scene.from_dict(clumps)).config.n
     return [(f"clumps (on) vs bonded clusters (off), {n} particles in {count} grains, the same dt; "
              f"dt auto {st_ck[1]:.3g} s vs {st_cl[1]:.3g} s", on, off, ratio)]
 
@@ -165,7 +173,7 @@ def protocol_rows(rounds, tmp):
 
     def run(output):
         sc = td.Scene.from_dict(dict(d, output=dict({"checkpoint_every_wall_s": 1e6}, **output)))
-        s = td.Simulation(sc).run(Path(tmp) / f"run_{next(counter)}", render=output.get("render", False))
+        s = simulation(sc).run(Path(tmp) / f"run_{next(counter)}", render=output.get("render", False))
         return s["particles"] * s["steps"] / s["wall_time_s"]  # the whole run, not just stepping
 
     rows = []
@@ -190,14 +198,18 @@ def main():
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--rounds", type=int, default=5, help="on/off pairs measured back to back")
     ap.add_argument("--no-protocol", action="store_true")
+    ap.add_argument("--kernel-path", choices=["serial", "team", "parallel"],
+                    help="every Simulation on this path (default: each chooses by its particle count)")
     args = ap.parse_args()
+    global KERNEL_PATH
+    KERNEL_PATH = args.kernel_path
     with tempfile.TemporaryDirectory() as tmp:
         rows = stepping_rows(args.clusters, args.steps, args.rounds, tmp)
         rows += new_physics_rows(args.clusters, args.steps, args.rounds, tmp)
         rows += representation_rows(args.clusters, args.steps, args.rounds, tmp)
         if not args.no_protocol:
             rows += protocol_rows(args.rounds, tmp)
-    print(f"medians of {args.rounds} back-to-back on/off pairs")
+    print(f"medians of {args.rounds} back-to-back on/off pairs, kernel path: {args.kernel_path or 'by N'}")
     print("| effect | on (ps/s) | off (ps/s) | what the effect costs: median of off / on, - 1 |")
     print("| --- | --- | --- | --- |")
     for name, on, off, ratio in rows:

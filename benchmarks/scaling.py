@@ -10,7 +10,10 @@ settle; under the paper's incremental law the initial overlaps carry no force, e
 nothing is flung apart). The paper's law at dt = "auto"; 50 steps (compile) are not timed, then
 `--steps-budget / N` steps are (at least 100). Memory: the bytes of
 all Taichi fields (state and its backup, model data, neighbour slots, cell grid) / N, and the
-process's resident set after the run / N (Python and Taichi included). The kernel path (serial,
+process's resident set after the run / N (Python and Taichi included); then, for each N, the
+fields' bytes per particle by kind (engine.layout's table): the neighbour slots' state (partner,
+touch flag, contact history) with its backup, the slots' per-step scratch, the per-particle state
+with its backup, model data and scratch, and the cell grid. The kernel path (serial,
 team or parallel) is the one the Simulation chooses for N, unless `--mode` names one.
 """
 import argparse
@@ -26,11 +29,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from speed import column_scene  # noqa: E402
 
 import taichidem as td  # noqa: E402
+from taichidem.engine import layout  # noqa: E402
 
 
 def rss_bytes() -> int:
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * resource.getpagesize()
+
+
+KINDS = (("slot state + backup", "state", ("ns",)), ("slot scratch", "scratch", ("ns",)),
+         ("particle state + backup", "state", ("n",)), ("particle model", "model", ("n",)),
+         ("particle scratch", "scratch", ("n",)), ("cell grid", "scratch", ("cells", "blocks")))
+
+
+def field_kinds(cfg) -> list:
+    """(kind, bytes per particle) of the fields, by role and shape (engine.layout)."""
+    fields = layout.fields(cfg)
+    return [(name, sum(layout.nbytes(fd, cfg) for fd in fields if fd.role == role and fd.shape in shapes) / cfg.n)
+            for name, role, shapes in KINDS]
 
 
 def main():
@@ -46,6 +62,7 @@ def main():
           f"{platform.machine()}, arch={args.arch}, {args.precision}")
     print(f"{'N':>8} {'path':>8} {'steps':>6} {'ps/s':>10} {'contacts/particle':>18} {'field B/particle':>17} "
           f"{'RSS B/particle':>15} {'build s':>8}")
+    breakdown = []
     for n in args.sizes:
         t = time.perf_counter()
         d = column_scene(n, args.precision, spacing=1.0)
@@ -66,8 +83,12 @@ def main():
         path = sim.path
         print(f"{n:>8} {path:>8} {steps:>6} {rate:>10.3e} {z:>18.2f} {sim.fields.nbytes / n:>17.0f} "
               f"{rss_bytes() / n:>15.0f} {build:>8.1f}", flush=True)
+        breakdown.append((n, sim.config.slots, field_kinds(sim.config)))
         sim.fields.destroy()
         del sim
+    print("field bytes per particle by kind:")
+    for n, slots, kinds in breakdown:
+        print(f"{n:>8} ({slots} slots): " + ", ".join(f"{name} {b:.0f}" for name, b in kinds))
 
 
 if __name__ == "__main__":
