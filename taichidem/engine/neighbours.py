@@ -5,9 +5,10 @@ R_i + R_j + skin (a half list: each pair once, owned by its lower index), and ev
 R_i + skin.
 
 The counting sort leaves each cell's particles in index order, on every path: on the serial path
-as three serial loops (count, scan, scatter); on the others as six parallel stages, each over
-particles, blocks of cells or cells, with the threads meeting between them (`SORT_STAGES`): the
-old counts cleared, the particles counted by atomic increments, each block of cells' total, each
+as three serial loops (count, scan, scatter); on the team path and on a GPU as six parallel
+stages (engine.paths; the CPU's parallel path, the team's fallback, runs the serial loops), each
+over particles, blocks of cells or cells, with the threads meeting between them: the old counts
+cleared, the particles counted by atomic increments, each block of cells' total, each
 block's cell starts (after the totals of the blocks before it), the particles scattered to their
 cells' runs by atomic fill pointers (in an order the threads decide), and each cell's run sorted
 back into index order. The same cells in the same order whatever the thread count.
@@ -191,8 +192,8 @@ def make(cfg, f):
         """Slot `slot` of row i now holds partner j, with the history it had in the old row."""
         touch = 0
         carry = ti.Vector([0.0] * H, dt=real)
-        for k in range(n_old):
-            if old_j[k] == j:
+        for k in ti.static(range(W)):  # unrolled: the old row's copy stays in registers
+            if k < n_old and old_j[k] == j:
                 touch = old_touch[k]
                 for h in ti.static(range(H)):
                     carry[h] = old[h * S + k]

@@ -11,8 +11,8 @@ parallel launch per step. They hold no physics: `row_forces` (pairs) and `integr
   place. No float atomics: the same result whatever the thread schedule. Run either by a team of
   CPU threads, each on its share of the particles, many steps per launch, meeting at spin
   barriers between the passes (`run_team`), or as one parallel launch per step (`run_parallel`:
-  the GPU, and the team's fallback). At a rebuild the cell sort runs in parallel stages too
-  (engine.neighbours), ending in the serial path's order.
+  the GPU, and the team's fallback). At a rebuild the team and the GPU sort the cells in parallel
+  stages too (engine.neighbours), ending in the serial path's order.
 
 A rigid clump's members do not move on their own: each keeps its force and moment, and once every
 particle's are known (after the rows on the serial path, after pass 2 on the others) each clump
@@ -21,6 +21,7 @@ gathers its members' in a fixed order and moves as one body (`integrate.clump`).
 from types import SimpleNamespace
 
 import taichi as ti
+from taichi.lang import impl
 
 from ..physics import contact
 from . import layout
@@ -40,6 +41,7 @@ def make(cfg, f, nb, pairs, integrate):
     n, S, K = cfg.n, cfg.slots, cfg.n_clumps
     T = max(cfg.team, 1)
     partner_moment = contact.pair_moments(cfg)
+    on_cpu = impl.current_cfg().arch in (ti.x64, ti.arm64)  # the parallel path's cell sort (run_parallel)
 
     @ti.func
     def update_flags():
@@ -150,28 +152,37 @@ def make(cfg, f, nb, pairs, integrate):
 
     @ti.kernel
     def run_parallel(dt: real):
-        """One step as parallel tasks of one launch: at a rebuild the six stages of the cell sort,
-        then pass 1, the incoming lists posted (at a rebuild), pass 2, the clumps (if any); then
-        the flags (one scalar task). A task inside an `if` would run serially, so each checks the
-        rebuild flag in its body."""
-        for i in range(n):
-            if f.rebuild[0] != 0:
-                nb.clear_count(i)
-        for i in range(n):
-            if f.rebuild[0] != 0:
-                nb.count(i)
-        for b in range(nb.blocks):
-            if f.rebuild[0] != 0:
-                nb.block_total(b)
-        for b in range(nb.blocks):
-            if f.rebuild[0] != 0:
-                nb.block_starts(b)
-        for i in range(n):
-            if f.rebuild[0] != 0:
-                nb.scatter(i)
-        for c in range(nb.n_cells):
-            if f.rebuild[0] != 0:
-                nb.order_cell(c)
+        """One step as parallel tasks of one launch: at a rebuild the cell sort, then pass 1, the
+        incoming lists posted (at a rebuild), pass 2, the clumps (if any); then the flags (one
+        scalar task). Every task is launched every step (one inside a run-time `if` would run
+        serially), so each checks the rebuild flag in its body. The cell sort: on a GPU its six
+        parallel stages; on the CPU, where this path is the team's fallback, the serial sort in
+        one task (six more tasks a step would wake the thread pool six more times:
+        docs/performance.md)."""
+        if ti.static(on_cpu):
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                if f.rebuild[0] != 0:
+                    nb.sort_into_cells()
+        else:
+            for i in range(n):
+                if f.rebuild[0] != 0:
+                    nb.clear_count(i)
+            for i in range(n):
+                if f.rebuild[0] != 0:
+                    nb.count(i)
+            for b in range(nb.blocks):
+                if f.rebuild[0] != 0:
+                    nb.block_total(b)
+            for b in range(nb.blocks):
+                if f.rebuild[0] != 0:
+                    nb.block_starts(b)
+            for i in range(n):
+                if f.rebuild[0] != 0:
+                    nb.scatter(i)
+            for c in range(nb.n_cells):
+                if f.rebuild[0] != 0:
+                    nb.order_cell(c)
         for i in range(n):
             own_pass(i, dt)
         for i in range(n):
