@@ -14,9 +14,11 @@ parallel (one launch per step). All give bit-identical results (tests/test_dynam
 
 --rebuild-cost: each path also runs with the lists rebuilt at every step (the rebuild test's
 threshold set to zero, the lists' reach unchanged, so the same lists, only rebuilt more often).
-With t the time of a step as it runs (r rebuilds per step) and t_every with a rebuild at each,
-a rebuild costs t_r = (t_every - t) / (1 - r) and a step without one t_f = t - r t_r; printed:
-t_r / t_f, the rebuild's cost in force steps (LAMMPS: about 0.35, docs/performance.md).
+With t the time of a step as it runs (r rebuilds per step) and t_every that of the run rebuilt at
+every step (r_every rebuilds per step, measured: 1), a rebuild costs t_r = (t_every - t) /
+(r_every - r) and a step without one t_f = t - r t_r; printed: t_r / t_f, the rebuild's cost in
+force steps (LAMMPS: about 0.35, docs/performance.md). On the team and parallel paths a rebuild
+includes the incoming lists posted and sorted and, on the team, the barriers of the sort.
 """
 import argparse
 import os
@@ -120,9 +122,9 @@ def main():
             line = f"{state:>6} {name:>13} {m:>12.3e} {m / base:>8.2f}x"
             if args.rebuild_cost:  # per round (each round's pair ran back to back), then the median
                 costs = []
-                for (rate, r), (rate_every, _) in zip(rows[(state, name, False)], rows[(state, name, True)]):
+                for (rate, r), (rate_every, r_every) in zip(rows[(state, name, False)], rows[(state, name, True)]):
                     t, t_every = 1.0 / rate, 1.0 / rate_every
-                    t_r = (t_every - t) / (1.0 - r)
+                    t_r = (t_every - t) / (r_every - r)
                     costs.append(t_r / (t - r * t_r))
                 line += f" {np.median(costs):>21.2f}  (rounds: {', '.join(f'{c:.2f}' for c in costs)})"
             print(line)

@@ -7,7 +7,7 @@ series.pvd written) timed in turn.
 
 --state: start from a settled mass (the initial.npz of a Case2 run); without it the scene's fill
 phase runs first (about a minute). The collapse then starts as the protocol does: the side walls
-removed, the collapse phase's dt. docs/speed.md has the figures.
+removed, the collapse phase's dt. docs/performance.md has the figures.
 """
 import argparse
 import tempfile

@@ -208,9 +208,9 @@ def test_a_domain_far_too_large_is_refused_with_two_grids():
 
 
 def test_a_grid_of_millions_of_cells_sorts_alike_on_every_path():
-    """The parallel cell sort's blocks over a grid of more than 1.7e6 cells (where a block's first
-    cell, b x cells / blocks, once overflowed 32 bits and the scatter wrote out of bounds): the
-    same lists and state on the three paths."""
+    """The parallel cell sort's blocks over a grid of more than 1.7e6 cells (where b x cells,
+    a block's first cell times the block count, passes 2^31: a block's bounds must be formed
+    without it): the same lists and state on the three paths."""
     raw = scene("spread").raw
     raw["domain"] = {"min": [-30.0, -30.0], "max": [30.0, 30.0]}
     sc = td.Scene.from_dict(raw)

@@ -129,16 +129,21 @@ def make(cfg, f):
             running += f.cell_count[c]
             f.cell_count[c] = 0
 
+    # The bounds below never bind in a sort whose stages ran in order; they keep a team whose
+    # threads stopped meeting (TEAM_FAILED: its stages then overlap, and the chunk is discarded
+    # and redone on the per-step path) from writing outside cell_particles.
     @ti.func
     def scatter(i):
         c = f.particle_cell[i]
-        f.cell_particles[f.cell_start[c] + ti.atomic_add(f.cell_count[c], 1)] = i
+        s = f.cell_start[c] + ti.atomic_add(f.cell_count[c], 1)
+        if 0 <= s < n:
+            f.cell_particles[s] = i
 
     @ti.func
     def order_cell(c):
         """Cell c's run back into index order (insertion sort: a cell holds a few particles)."""
-        first = f.cell_start[c]
-        for a in range(first + 1, first + f.cell_count[c]):
+        first = ti.max(f.cell_start[c], 0)
+        for a in range(first + 1, ti.min(first + f.cell_count[c], n)):
             i = f.cell_particles[a]
             b = a
             while b > first:
