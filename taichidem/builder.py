@@ -1010,7 +1010,7 @@ def _validate_overlaps(scene: Scene, b: Bodies):
 # Memory: what a run of a scene needs (engine.layout's fields), known before anything is built
 # --------------------------------------------------------------------------------------------
 
-SLOTS = 12  # simulation.Simulation's default neighbour slots (a regrowth doubles the per-slot part)
+SLOTS = 8  # Simulation's default neighbour slots (a regrowth doubles them; docs/performance.md, "Scaling")
 # numpy bytes a particle besides the fields: the Bodies (96 B), their pieces while built, validate's
 # pairs, the upload (against a measured peak: benchmarks/NOTES.md, "Memory")
 HOST_BYTES = 500

@@ -104,7 +104,7 @@ def _energy_budget(scene, b, cfg) -> tuple:
 
 
 class Simulation:
-    def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = 12,
+    def __init__(self, scene: Scene, arch: str = "cpu", precision: str | None = None, slots: int = builder.SLOTS,
                  kernel_path: str | None = None):
         """kernel_path: the kernel path, one of PATHS (engine.paths); None chooses: on the CPU "team" from
         TEAM_FROM particles when Taichi has two threads or more, else "serial"; elsewhere "parallel".
