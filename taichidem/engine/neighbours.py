@@ -51,7 +51,7 @@ def make(cfg, f):
     fine = (*cfg.grid_shape, 1.0 / cfg.cell_size, 0)
     two = bool(cfg.coarse_shape)
     coarse = (*cfg.coarse_shape, 1.0 / cfg.coarse_cell, fine[0] * fine[1]) if two else fine
-    n_cells = fine[0] * fine[1] + (coarse[0] * coarse[1] if two else 0)
+    n_cells = layout.cells(cfg)
     P = layout.cell_blocks(cfg)  # the blocks of cells of the parallel sort, of B cells (the last fewer)
     B = -(-n_cells // P)
     # the contact history the physics declares: carried over at a rebuild, or zeroed
@@ -315,7 +315,8 @@ def make(cfg, f):
             ti.atomic_or(f.error[0], layout.OVERFLOW)
         f.x_ref[i] = xi
 
-    return SimpleNamespace(sort_into_cells=sort_into_cells, rebuild_row=rebuild_row, n_cells=n_cells, blocks=P,
-                           block_cells=B,
-                           clear_count=clear_count, count=count, block_total=block_total,
-                           block_starts=block_starts, scatter=scatter, order_cell=order_cell)
+    # the parallel sort's stages in order, each with what it runs over; the threads meet after each
+    sort_stages = ((clear_count, "particles"), (count, "particles"), (block_total, "blocks"),
+                   (block_starts, "blocks"), (scatter, "particles"), (order_cell, "cells"))
+    return SimpleNamespace(sort_into_cells=sort_into_cells, rebuild_row=rebuild_row, sort_stages=sort_stages,
+                           n_cells=n_cells, blocks=P, block_cells=B)

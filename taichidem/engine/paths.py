@@ -42,6 +42,7 @@ def make(cfg, f, nb, pairs, integrate):
     T = max(cfg.team, 1)
     partner_moment = contact.pair_moments(cfg)
     on_cpu = impl.current_cfg().arch in (ti.x64, ti.arm64)  # the parallel path's cell sort (run_parallel)
+    extent = {"particles": n, "blocks": nb.blocks, "cells": nb.n_cells}  # what a sort stage runs over
 
     @ti.func
     def update_flags():
@@ -165,24 +166,10 @@ def make(cfg, f, nb, pairs, integrate):
                 if f.rebuild[0] != 0:
                     nb.sort_into_cells()
         else:
-            for i in range(n):
-                if f.rebuild[0] != 0:
-                    nb.clear_count(i)
-            for i in range(n):
-                if f.rebuild[0] != 0:
-                    nb.count(i)
-            for b in range(nb.blocks):
-                if f.rebuild[0] != 0:
-                    nb.block_total(b)
-            for b in range(nb.blocks):
-                if f.rebuild[0] != 0:
-                    nb.block_starts(b)
-            for i in range(n):
-                if f.rebuild[0] != 0:
-                    nb.scatter(i)
-            for c in range(nb.n_cells):
-                if f.rebuild[0] != 0:
-                    nb.order_cell(c)
+            for stage, over in ti.static(nb.sort_stages):  # unrolled: each stage one parallel task
+                for k in range(ti.static(extent[over])):
+                    if f.rebuild[0] != 0:
+                        stage(k)
         for i in range(n):
             own_pass(i, dt)
         for i in range(n):
@@ -217,32 +204,17 @@ def make(cfg, f, nb, pairs, integrate):
     def team_sort(t, b):
         """The cell sort's six stages, thread t on its share of the particles and of the blocks of
         cells (and so of the cells), a barrier after each; returns the barrier count."""
-        lo, hi = t * n // T, (t + 1) * n // T
         first, last = t * nb.blocks // T, (t + 1) * nb.blocks // T
-        for i in range(lo, hi):
-            nb.clear_count(i)
-        b += 1
-        barrier(b)
-        for i in range(lo, hi):
-            nb.count(i)
-        b += 1
-        barrier(b)
-        for k in range(first, last):
-            nb.block_total(k)
-        b += 1
-        barrier(b)
-        for k in range(first, last):
-            nb.block_starts(k)
-        b += 1
-        barrier(b)
-        for i in range(lo, hi):
-            nb.scatter(i)
-        b += 1
-        barrier(b)
-        for c in range(first * nb.block_cells, ti.min(last * nb.block_cells, nb.n_cells)):
-            nb.order_cell(c)
-        b += 1
-        barrier(b)
+        for stage, over in ti.static(nb.sort_stages):
+            lo, hi = t * n // T, (t + 1) * n // T  # "particles"
+            if ti.static(over == "blocks"):
+                lo, hi = first, last
+            elif ti.static(over == "cells"):  # the cells of its blocks
+                lo, hi = first * nb.block_cells, ti.min(last * nb.block_cells, nb.n_cells)
+            for k in range(lo, hi):
+                stage(k)
+            b += 1
+            barrier(b)
         return b
 
     @ti.func
